@@ -1,0 +1,23 @@
+# Everything the dual-PID controller used and produced in one cycle, for tuning and plotting.
+# Index 0 is piston 1, index 1 is piston 2.
+std_msgs/Header header   # stamp of the measurement this cycle acted on
+
+uint8 MODE_WAITING = 0   # no reference or no measurement yet: valves closed
+uint8 MODE_RUNNING = 1   # tracking the reference
+uint8 MODE_TIMEOUT = 2   # measurements or references stopped: valves closed
+uint8 MODE_ESTOP = 3     # emergency stop latched: valves closed until reset
+uint8 MODE_FAULT = 4     # input rejected or conflicting publishers: valves closed
+uint8 mode
+
+float64 reference_theta   # [rad]
+float64 reference_phi     # [rad]
+float64 measured_theta    # [rad]
+float64 measured_phi      # [rad]
+float64[2] reference_length   # l_i* from the inverse kinematics of the reference [m]
+float64[2] measured_length    # l_i from the inverse kinematics of the measured angles [m]
+float64[2] error              # errorl_i = l_i - l_i* (paper Eq. 5) [m]
+float64[2] p_term             # proportional contribution to the duty cycle [-]
+float64[2] i_term             # integral contribution [-]
+float64[2] d_term             # derivative contribution [-]
+float64[2] duty               # duty cycle commanded, after clamping, [-1, 1]
+bool[2] saturated             # true where the PID output was clamped to [-1, 1]

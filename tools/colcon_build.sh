@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# colcon build of every package in src/, against the ROS prefix in .venv.
+set -eo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+cd "$root"
+export VIRTUAL_ENV="$root/.venv" PATH="$root/.venv/bin:$PATH"
+export AMENT_PREFIX_PATH="$VIRTUAL_ENV" _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
+libs="$VIRTUAL_ENV/lib"
+for d in "$VIRTUAL_ENV"/lib/python3.11/site-packages/ros_*.libs; do libs="$libs:$d"; done
+export LD_LIBRARY_PATH="$libs${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+exec colcon --log-base log build --base-paths src --build-base build --install-base install \
+  --event-handlers console_cohesion- summary+ \
+  --cmake-args -DPython3_EXECUTABLE="$VIRTUAL_ENV/bin/python" -DBUILD_TESTING=OFF
