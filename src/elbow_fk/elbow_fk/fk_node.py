@@ -1,0 +1,107 @@
+"""fk_node: neural forward kinematics on the piston-length topic.
+
+piston_lengths (elbow_msgs/PistonLengths) -> elbow_angles (elbow_msgs/ElbowAngles),
+same header. The ONNX network runs in one onnxruntime session created at start;
+optional exact Newton steps refine its answer. A sample that is not finite, lies
+outside the workspace, or whose answer would be, is dropped and counted on
+/diagnostics: this node never publishes a NaN or an unreachable angle.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from elbow_msgs.msg import ElbowAngles, PistonLengths, Topics
+from rclpy.node import Node
+
+from elbow_fk import kinematics, network
+from elbow_fk.node_tools import (ERROR, OK, WARN, ConfigError, Diagnostics, LatencyWindow, Param,
+                                 StampGuard, common_params, declare_parameters, run, stamp_seconds,
+                                 stream_qos)
+
+
+def fk_params() -> list[Param]:
+    return common_params() + [
+        Param('model_path', '', 'ONNX forward-kinematics network; empty = the shipped one',
+              read_only=True),
+        Param('geometry_file', '', 'mechanism geometry YAML; empty = the shipped one', read_only=True),
+        Param('refinement_steps', 0, 'exact Newton steps applied to the network answer', (0, 3)),
+        Param('workspace_tolerance_m', 0.0005, 'lengths further than this outside the workspace '
+              'range are rejected [m]', (0.0, 0.01)),
+        Param('angle_tolerance_rad', 0.0087, 'answers further than this outside the joint ranges '
+              'are rejected [rad]', (0.0, 0.1)),
+        Param('onnx_threads', 1, 'onnxruntime intra-op threads (1 = no thread pool, lowest latency)',
+              (1, 8), read_only=True),
+    ]
+
+
+class FkNode(Node):
+    node_name = 'fk_node'
+
+    def __init__(self):
+        super().__init__(self.node_name)
+        p = declare_parameters(self, fk_params())
+        self.geometry = kinematics.Geometry.from_yaml(p['geometry_file'] or None)
+        reach = kinematics.check_workspace(self.geometry)
+        model_path = Path(p['model_path']) if p['model_path'] else network.DEFAULT_MODEL
+        self.net = network.OnnxForwardKinematics(model_path, threads=p['onnx_threads'])
+        trained_for = self.net.metadata.get('geometry')
+        if trained_for is None or not self.geometry.matches(trained_for):
+            raise ConfigError(f'{model_path}: the model was trained for another geometry than '
+                              f'{self.geometry.source}; retrain it (train_network --geometry ...)')
+        self._length_min, self._length_max = reach['length_min'], reach['length_max']
+        self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s'])
+        self._input = np.zeros((1, 2))
+        self._processing = LatencyWindow()
+
+        qos = stream_qos(p['qos_reliability'])
+        self._pub = self.create_publisher(ElbowAngles, Topics.MEASURED_ANGLES, qos)
+        self.create_subscription(PistonLengths, Topics.PISTON_LENGTHS, self._on_lengths, qos)
+        self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
+        self.diagnostics.values.update(model=model_path.name, processing=self._processing.summary,
+                                       refinement_steps=lambda: self._param('refinement_steps'))
+        self.diagnostics.set(OK, f'running {model_path.name} for {self.geometry.source}')
+
+    def _param(self, name):
+        return self.get_parameter(name).value
+
+    def _on_lengths(self, msg: PistonLengths):
+        started = time.perf_counter()
+        lengths = self._input
+        lengths[0, 0], lengths[0, 1] = msg.l1, msg.l2
+        reason = self._stamps.check(stamp_seconds(msg.header.stamp),
+                                    self.get_clock().now().nanoseconds * 1e-9)
+        if reason:
+            return self._reject(reason, msg)
+        if not np.all(np.isfinite(lengths)):
+            return self._reject('non_finite', msg)
+        tol = self._param('workspace_tolerance_m')
+        if np.any(lengths < self._length_min - tol) or np.any(lengths > self._length_max + tol):
+            return self._reject('outside_workspace', msg)
+        angles = self.net(lengths)
+        for _ in range(self._param('refinement_steps')):
+            angles = kinematics.newton_step(self.geometry, lengths, angles)
+        theta, phi = float(angles[0, 0]), float(angles[0, 1])
+        if not (np.isfinite(theta) and np.isfinite(phi)) or not self.geometry.in_workspace(
+                theta, phi, self._param('angle_tolerance_rad')):
+            return self._reject('unreachable_answer', msg)
+        out = ElbowAngles(header=msg.header, theta=theta, phi=phi)
+        self._pub.publish(out)
+        self._processing.add(time.perf_counter() - started)
+        if self.diagnostics.level != OK:
+            self.diagnostics.set(OK, 'receiving valid piston lengths')
+
+    def _reject(self, reason: str, msg: PistonLengths):
+        self.diagnostics.reject(reason, f'l1={msg.l1!r} m, l2={msg.l2!r} m')
+        level = ERROR if reason in ('non_finite', 'outside_workspace') else WARN
+        self.diagnostics.set(level, f'dropping piston lengths: {reason.replace("_", " ")}')
+
+
+def main(argv=None):
+    raise SystemExit(run(FkNode, argv))
+
+
+if __name__ == '__main__':
+    main()
