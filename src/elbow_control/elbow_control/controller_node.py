@@ -241,7 +241,8 @@ class ControllerNode(Node):
         return response
 
     def close(self):
-        """Last words: valves closed."""
+        """Last words: valves closed (if this never arrives, the plant's command
+        timeout closes them)."""
         self._duty_pub.publish(DutyCycles(header=self._stamped_header(), f1=0.0, f2=0.0))
 
 

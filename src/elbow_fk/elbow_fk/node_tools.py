@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import signal
 import sys
-import threading
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
@@ -21,7 +20,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -33,6 +32,7 @@ _TYPES = {
     int: ParameterType.PARAMETER_INTEGER,
     bool: ParameterType.PARAMETER_BOOL,
     str: ParameterType.PARAMETER_STRING,
+    list: ParameterType.PARAMETER_DOUBLE_ARRAY,
 }
 
 
@@ -45,7 +45,7 @@ class Param:
     """A declared parameter: default, description, and its admissible values."""
 
     name: str
-    default: float | int | bool | str
+    default: float | int | bool | str | list
     description: str
     range: tuple[float, float] | None = None
     choices: tuple[str, ...] | None = None
@@ -185,9 +185,14 @@ class Diagnostics:
         changed = (level, message) != (self.level, self.message)
         self.level, self.message = level, message
         if changed:
-            log = {OK: self._node.get_logger().info, WARN: self._node.get_logger().warning}.get(
-                level, self._node.get_logger().error)
-            log(message)
+            # one call site per severity: rclpy refuses a call site whose severity changes
+            logger = self._node.get_logger()
+            if level == OK:
+                logger.info(message)
+            elif level == WARN:
+                logger.warning(message)
+            else:
+                logger.error(message)
             self.publish()
 
     def reject(self, reason: str, detail: str):
@@ -229,16 +234,20 @@ def run(node_factory: Callable[[], Node], argv=None) -> int:
 
     Start-up problems (ConfigError, or a file error raised by the core) end the
     process with one line naming the file and the problem, and status 2.
-    Callbacks run on a spinning thread while the main thread waits for SIGINT or
-    SIGTERM; on either, the node's ``close()`` runs while the context is still
-    up, so a node can still command its valves shut before it goes.
+
+    SIGINT and SIGTERM are handled here, not by rclpy: rclpy's handlers never
+    stop rclpy.experimental.EventsExecutor.spin() in this rclpy (measured: the
+    process ignores both), and that spin() keeps the GIL, so no Python handler
+    could run during it either. Spinning in short spin_once() slices lets the
+    handler run within 0.1 s; the node's ``close()`` then runs while the context
+    is still up, so it can still command the valves shut before the node goes.
     """
     argv = sys.argv if argv is None else argv
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    stop = threading.Event()
+    stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
+    node = None
     try:
         try:
             node = node_factory()
@@ -248,28 +257,16 @@ def run(node_factory: Callable[[], Node], argv=None) -> int:
         executor = (SingleThreadedExecutor() if node.get_parameter('executor').value == 'single_threaded'
                     else _events_executor())
         executor.add_node(node)
-        spinner = threading.Thread(target=_spin, args=(executor, stop), daemon=True)
-        spinner.start()
-        while not stop.wait(0.5):
-            pass
-        close = getattr(node, 'close', None)
-        if close is not None:
-            close()
-        executor.shutdown(timeout_sec=1.0)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
         return 0
     finally:
         if node is not None:
+            close = getattr(node, 'close', None)
+            if close is not None and rclpy.ok():
+                close()
             node.destroy_node()
         rclpy.try_shutdown()
-
-
-def _spin(executor, stop: threading.Event):
-    try:
-        executor.spin()
-    except ExternalShutdownException:
-        pass
-    finally:
-        stop.set()
 
 
 def _events_executor():

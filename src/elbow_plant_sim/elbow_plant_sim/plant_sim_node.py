@@ -1,0 +1,201 @@
+"""plant_sim_node: the simulated hydraulic plant, a stand-in for the hardware driver.
+
+It obeys the hardware-driver contract (docs/hardware_driver.md) and talks to the
+graph only through it: duty_cycles (elbow_msgs/DutyCycles) in, piston_lengths
+(elbow_msgs/PistonLengths) out at sensor_rate_hz, /diagnostics, and the
+~/emergency_stop and ~/reset services. The valves are closed (f = 0, the rods
+hold) at start-up until a valid command arrives, whenever no valid command has
+arrived for command_timeout_s, on any rejected command, while more than one node
+publishes commands, while an emergency stop is latched, and at shutdown.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import fields
+
+import numpy as np
+from elbow_msgs.msg import DutyCycles, ElbowAngles, PistonLengths, Topics
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from elbow_fk.kinematics import Geometry
+from elbow_fk.node_tools import (ERROR, OK, WARN, Diagnostics, LatencyWindow, Param, StampGuard,
+                                 common_params, declare_parameters, other_publishers, run,
+                                 stamp_seconds, stream_qos)
+from elbow_plant_sim.hydraulics import (DEFAULT_PARAMS_FILE, HydraulicPlant, PlantParams,
+                                        load_ros_parameters)
+
+RUNTIME_SETTABLE = ('payload_mass_kg', 'payload_distance_m')  # picking up an object is safe
+
+
+def plant_params() -> list[Param]:
+    defaults = load_ros_parameters(DEFAULT_PARAMS_FILE)
+    out = []
+    for f in fields(PlantParams):
+        value = defaults[f.name]
+        description = f'plant model: {f.name} (SI units; see plant.yaml for the justification)'
+        if isinstance(value, list):
+            out.append(Param(f.name, [float(v) for v in value], description, read_only=True))
+        else:
+            lo = -1e9 if f.name.startswith('initial_') else 0.0
+            out.append(Param(f.name, float(value), description, (lo, 1e9),
+                             read_only=f.name not in RUNTIME_SETTABLE))
+    return out + [
+        Param('sensor_rate_hz', 1000.0, 'rate of the piston-length samples [Hz]', (10.0, 5000.0),
+              read_only=True),
+        Param('command_timeout_s', 0.05, 'with no valid command for this long, valves close [s]',
+              (0.001, 1.0)),
+        Param('random_seed', 42, 'seed of the sensor-noise generator', (0, 2 ** 31 - 1),
+              read_only=True),
+        Param('truth_every_n', 10, 'publish the true pose on ~/true_angles every n-th sample '
+              '(0 = never); simulator only, for evaluating the FK in the loop', (0, 100000),
+              read_only=True),
+        Param('geometry_file', '', 'mechanism geometry YAML; empty = the shipped one',
+              read_only=True),
+    ]
+
+
+class PlantSimNode(Node):
+    node_name = 'plant_sim_node'
+
+    def __init__(self):
+        super().__init__(self.node_name)
+        p = declare_parameters(self, common_params() + plant_params())
+        self.geometry = Geometry.from_yaml(p['geometry_file'] or None)
+        model_keys = [f.name for f in fields(PlantParams)]
+        self.model = PlantParams.from_ros_params({k: p[k] for k in model_keys})
+        self.plant = HydraulicPlant(self.model, self.geometry)
+        self.rng = np.random.default_rng(p['random_seed'])
+        self._period = 1.0 / p['sensor_rate_hz']
+        self._truth_every_n = p['truth_every_n']
+
+        self.command = (0.0, 0.0)  # valves closed until a valid command arrives
+        self._last_command = -math.inf
+        self._timed_out = False
+        self._latched_estop = False
+        self._conflict = 0
+        self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s'])
+        self.latency = LatencyWindow()
+        self._ticks = self._late = 0
+        self._last_tick: float | None = None
+        self._valves_reason = 'waiting for the first valid command'
+
+        qos = stream_qos(p['qos_reliability'])
+        self._pub = self.create_publisher(PistonLengths, Topics.PISTON_LENGTHS, qos)
+        self._truth_pub = self.create_publisher(ElbowAngles, '~/true_angles', 10)
+        self.create_subscription(DutyCycles, Topics.DUTY_CYCLES, self._on_command, qos)
+        self.create_service(Trigger, '~/emergency_stop', self._on_estop)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self.create_timer(self._period, self._tick)
+        self.create_timer(0.1, self._check_command_sources)
+        self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
+        self.diagnostics.values.update(
+            valves=lambda: 'open' if self.command != (0.0, 0.0) else f'closed ({self._valves_reason})',
+            latency=self.latency.summary, cycles=lambda: self._ticks,
+            late_cycles=lambda: self._late, command_sources=lambda: self._conflict or 1,
+            at_end_stop=lambda: self.plant.at_end_stop.tolist())
+        self.diagnostics.set(WARN, 'valves closed: waiting for the first valid command')
+
+    def _param(self, name):
+        return self.get_parameter(name).value
+
+    def _on_parameters_set(self, params):
+        changed = {p.name: p.value for p in params if p.name in RUNTIME_SETTABLE}
+        if changed:
+            pose = self.plant.pose
+            self.model = self.model.replace(**changed)
+            plant = HydraulicPlant(self.model, self.geometry)
+            plant.reset(pose)
+            self.plant = plant
+
+    # -- commands -----------------------------------------------------------------
+    def _close_valves(self, reason: str, level: int = ERROR):
+        self.command = (0.0, 0.0)
+        self._valves_reason = reason
+        self.diagnostics.set(level, f'valves closed: {reason}')
+
+    def _on_command(self, msg: DutyCycles):
+        now = self.get_clock().now().nanoseconds * 1e-9
+        stamp = stamp_seconds(msg.header.stamp)
+        reason = self._stamps.check(stamp, now)
+        if reason is None and not (math.isfinite(msg.f1) and math.isfinite(msg.f2)):
+            reason = 'non_finite_duty'
+        if reason is None and not (abs(msg.f1) <= 1.0 and abs(msg.f2) <= 1.0):
+            reason = 'duty_out_of_range'
+        if reason:
+            self.diagnostics.reject(reason, f'f1={msg.f1!r} f2={msg.f2!r}')
+            return self._close_valves(f'rejected command ({reason.replace("_", " ")})')
+        self.latency.add(now - stamp)
+        self._last_command = time.monotonic()
+        self._timed_out = False
+        if self._latched_estop or self._conflict > 1:
+            return
+        self.command = (msg.f1, msg.f2)
+        if self.diagnostics.level != OK:
+            self._valves_reason = ''
+            self.diagnostics.set(OK, 'following valid commands')
+
+    def _check_command_sources(self):
+        sources = other_publishers(self, Topics.DUTY_CYCLES)
+        if sources > 1:
+            if self._conflict <= 1:
+                self._close_valves(f'{sources} nodes publish duty cycles, expected one')
+            self._conflict = sources
+        elif self._conflict > 1:
+            self._conflict = 0
+            self._close_valves('single commander again: waiting for its next command', WARN)
+
+    # -- the sensor cycle -----------------------------------------------------------
+    def _tick(self):
+        now = time.monotonic()
+        dt = self._period if self._last_tick is None else now - self._last_tick
+        self._last_tick = now
+        self._ticks += 1
+        if dt > 1.5 * self._period:
+            self._late += 1
+        silent = now - self._last_command
+        if silent > self._param('command_timeout_s') and not self._timed_out:
+            self._timed_out = True
+            if math.isfinite(silent):
+                self._close_valves(f'no valid command for {silent * 1e3:.0f} ms')
+        # A stalled process must not turn into one huge integration step.
+        self.plant.step(self.command, min(dt, 0.05))
+        l1, l2 = self.plant.measure(self.rng)
+        msg = PistonLengths(l1=float(l1), l2=float(l2))
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = 'elbow_base'
+        self._pub.publish(msg)
+        if self._truth_every_n and self._ticks % self._truth_every_n == 0:
+            theta, phi = self.plant.pose
+            self._truth_pub.publish(ElbowAngles(header=msg.header, theta=float(theta), phi=float(phi)))
+
+    # -- services -------------------------------------------------------------------
+    def _on_estop(self, request, response):
+        self._latched_estop = True
+        self._close_valves('emergency stop latched (call ~/reset to release)')
+        response.success, response.message = True, 'valves closed, emergency stop latched'
+        return response
+
+    def _on_reset(self, request, response):
+        if not self._latched_estop:
+            response.success, response.message = False, 'no emergency stop latched'
+            return response
+        self._latched_estop = False
+        self._close_valves('emergency stop reset: waiting for the next valid command', WARN)
+        response.success, response.message = True, 'emergency stop cleared'
+        return response
+
+    def close(self):
+        """Shutdown: valves closed (a hardware driver de-energises them here)."""
+        self.command = (0.0, 0.0)
+
+
+def main(argv=None):
+    raise SystemExit(run(PlantSimNode, argv))
+
+
+if __name__ == '__main__':
+    main()
