@@ -15,14 +15,17 @@ so nothing stored from before the interruption kicks the valves.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 from elbow_msgs.msg import ControllerState, DutyCycles, ElbowAngles, Topics
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from elbow_control.pid import Pid, PidGains
+from elbow_control.control_law import ElbowController
+from elbow_control.pid import PidGains
 from elbow_fk import kinematics
+from elbow_fk.parameter_files import load_ros_parameters
 from elbow_fk.node_tools import (ERROR, OK, WARN, Diagnostics, Param, StampGuard, common_params,
                                  declare_parameters, monotonic, other_publishers, run,
                                  stamp_seconds, stream_qos)
@@ -33,17 +36,22 @@ MODE_NAMES = {ControllerState.MODE_WAITING: 'waiting', ControllerState.MODE_RUNN
 GAIN_PARAMS = ('kp', 'ki', 'kd', 'derivative_filter_tau_s', 'antiwindup', 'tracking_time_constant_s')
 
 
+DEFAULTS_FILE = Path(__file__).resolve().parent / 'data' / 'controller.yaml'
+
+
 def controller_params() -> list[Param]:
+    d = load_ros_parameters(DEFAULTS_FILE, 'controller_node')
     return common_params() + [
-        Param('kp', 40.0, 'proportional gain [duty per metre of elongation error]', (0.0, 10000.0)),
-        Param('ki', 0.0, 'integral gain [duty per metre second]', (0.0, 100000.0)),
-        Param('kd', 0.0, 'derivative gain [duty second per metre]', (0.0, 100.0)),
-        Param('derivative_filter_tau_s', 0.002, 'time constant of the derivative filter [s]',
-              (0.0, 1.0)),
-        Param('antiwindup', 'back_calculation', 'integrator anti-windup scheme',
+        Param('kp', float(d['kp']), 'proportional gain [duty per metre of elongation error]',
+              (0.0, 10000.0)),
+        Param('ki', float(d['ki']), 'integral gain [duty per metre second]', (0.0, 100000.0)),
+        Param('kd', float(d['kd']), 'derivative gain [duty second per metre]', (0.0, 100.0)),
+        Param('derivative_filter_tau_s', float(d['derivative_filter_tau_s']),
+              'time constant of the derivative filter [s]; 0 = unfiltered', (0.0, 1.0)),
+        Param('antiwindup', d['antiwindup'], 'integrator anti-windup scheme',
               choices=('back_calculation', 'conditional_integration', 'none')),
-        Param('tracking_time_constant_s', 0.05, 'back-calculation tracking time constant [s]',
-              (0.0001, 10.0)),
+        Param('tracking_time_constant_s', float(d['tracking_time_constant_s']),
+              'back-calculation tracking time constant [s]; 0 = sqrt(kd/ki)', (0.0, 10.0)),
         Param('measurement_timeout_s', 0.05, 'with no valid measurement for this long, valves '
               'are closed [s]', (0.002, 5.0)),
         Param('reference_timeout_s', 0.5, 'with no valid reference for this long, valves are '
@@ -64,7 +72,7 @@ class ControllerNode(Node):
         p = declare_parameters(self, controller_params())
         self.geometry = kinematics.Geometry.from_yaml(p['geometry_file'] or None)
         kinematics.check_workspace(self.geometry)
-        self.pids = [Pid(self._gains()), Pid(self._gains())]
+        self.law = ElbowController(self.geometry, self._gains())
         self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s'])
         self._ref_stamps = StampGuard(p['reference_timeout_s'], p['max_stamp_lead_s'])
         self.reference: tuple[float, float] | None = None
@@ -103,8 +111,7 @@ class ControllerNode(Node):
     def _on_parameters_set(self, params):
         if any(p.name in GAIN_PARAMS for p in params):
             gains = self._gains()
-            for pid in self.pids:
-                pid.set_gains(gains)  # bumpless: the integral is rescaled, u stays put
+            self.law.set_gains(gains)  # bumpless in ki: the integral is rescaled
             self.get_logger().info(f'gains now kp={gains.kp} ki={gains.ki} kd={gains.kd}')
 
     # -- inputs -------------------------------------------------------------
@@ -149,32 +156,26 @@ class ControllerNode(Node):
             self._set_mode(ControllerState.MODE_RUNNING, OK, 'tracking the reference')
         dt = self._param('nominal_period_s') if self._previous_stamp is None else stamp - self._previous_stamp
         self._previous_stamp = stamp
-        poses = np.array([[self.reference[0], self.reference[1]], [msg.theta, msg.phi]])
-        lengths = kinematics.inverse_kinematics(self.geometry, poses[:, 0], poses[:, 1])
-        reference_length, measured_length = lengths[0], lengths[1]
-        error = measured_length - reference_length  # errorl_i = l_i - l_i* (Eq. 5)
-        outs = [pid.update(-error[i], dt, measurement=measured_length[i])
-                for i, pid in enumerate(self.pids)]
-        duty = DutyCycles(header=msg.header, f1=float(outs[0].u), f2=float(outs[1].u))
+        out = self.law.update(self.reference, (msg.theta, msg.phi), dt)
+        duty = DutyCycles(header=msg.header, f1=out.duty[0], f2=out.duty[1])
         self._duty_pub.publish(duty)
         self._cycle += 1
         if self._cycle % self._param('state_every_n') == 0:
             state = ControllerState(header=msg.header, mode=self.mode,
                                     reference_theta=self.reference[0], reference_phi=self.reference[1],
                                     measured_theta=msg.theta, measured_phi=msg.phi)
-            state.reference_length = reference_length
-            state.measured_length = measured_length
-            state.error = error
-            state.p_term = [o.p for o in outs]
-            state.i_term = [o.i for o in outs]
-            state.d_term = [o.d for o in outs]
-            state.duty = [duty.f1, duty.f2]
-            state.saturated = [bool(o.saturated) for o in outs]
+            state.reference_length = out.reference_length
+            state.measured_length = out.measured_length
+            state.error = out.error
+            state.p_term = [o.p for o in out.pid]
+            state.i_term = [o.i for o in out.pid]
+            state.d_term = [o.d for o in out.pid]
+            state.duty = list(out.duty)
+            state.saturated = [bool(o.saturated) for o in out.pid]
             self._state_pub.publish(state)
 
     def _restart(self):
-        for pid in self.pids:
-            pid.reset()
+        self.law.reset()
         self._previous_stamp = None
 
     def _hold(self, mode: int, header, measurement: ElbowAngles | None = None):

@@ -207,7 +207,11 @@ class Diagnostics:
         values = {f'rejected_{k}': v for k, v in sorted(self.rejected.items())}
         values['rejected_total'] = sum(self.rejected.values())
         for key, value in self.values.items():
-            values[key] = value() if callable(value) else value
+            value = value() if callable(value) else value
+            if isinstance(value, dict):  # one key per figure, so tools need not parse
+                values.update({f'{key}_{k}': v for k, v in value.items()})
+            else:
+                values[key] = value
         status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self._node.get_clock().now().to_msg()
@@ -217,8 +221,6 @@ class Diagnostics:
 def _fmt(value) -> str:
     if isinstance(value, float):
         return f'{value:.6g}'
-    if isinstance(value, dict):
-        return ', '.join(f'{k}={_fmt(v)}' for k, v in value.items())
     return str(value)
 
 

@@ -91,6 +91,7 @@ import numpy as np
 import yaml
 
 from elbow_fk.kinematics import Geometry, inverse_kinematics, jacobian, newton_step
+from elbow_fk.parameter_files import load_ros_parameters
 
 DEFAULT_PARAMS_FILE = Path(__file__).resolve().parent / 'data' / 'plant.yaml'
 NODE_NAME = 'plant_sim_node'
@@ -266,28 +267,6 @@ def _pair(name: str, value) -> tuple[float, float]:
         return (_number(f'{name}[0]', value[0]), _number(f'{name}[1]', value[1]))
     v = _number(name, value)
     return (v, v)
-
-
-def load_ros_parameters(path: str | Path, node_name: str = NODE_NAME) -> dict:
-    """The ``ros__parameters`` mapping for ``node_name`` (or ``/**``) in a ROS 2 params file."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ValueError(f'{path}: cannot read parameters file ({exc.strerror})') from None
-    except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: not valid YAML ({exc})') from None
-    if not isinstance(data, dict):
-        raise ValueError(f'{path}: expected a mapping with top key {node_name!r}')
-    for key in (node_name, '/' + node_name, '/**'):
-        if key in data:
-            node = data[key]
-            break
-    else:
-        raise ValueError(f'{path}: no {node_name!r} section (top keys: {sorted(map(str, data))})')
-    if not isinstance(node, dict) or not isinstance(node.get('ros__parameters'), dict):
-        raise ValueError(f'{path}: {node_name!r} must contain a ros__parameters mapping')
-    return dict(node['ros__parameters'])
 
 
 @dataclass(frozen=True)

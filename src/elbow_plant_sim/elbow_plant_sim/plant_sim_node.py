@@ -24,14 +24,14 @@ from elbow_fk.kinematics import Geometry
 from elbow_fk.node_tools import (ERROR, OK, WARN, Diagnostics, LatencyWindow, Param, StampGuard,
                                  common_params, declare_parameters, other_publishers, run,
                                  stamp_seconds, stream_qos)
-from elbow_plant_sim.hydraulics import (DEFAULT_PARAMS_FILE, HydraulicPlant, PlantParams,
-                                        load_ros_parameters)
+from elbow_fk.parameter_files import load_ros_parameters
+from elbow_plant_sim.hydraulics import DEFAULT_PARAMS_FILE, NODE_NAME, HydraulicPlant, PlantParams
 
 RUNTIME_SETTABLE = ('payload_mass_kg', 'payload_distance_m')  # picking up an object is safe
 
 
 def plant_params() -> list[Param]:
-    defaults = load_ros_parameters(DEFAULT_PARAMS_FILE)
+    defaults = load_ros_parameters(DEFAULT_PARAMS_FILE, NODE_NAME)
     out = []
     for f in fields(PlantParams):
         value = defaults[f.name]

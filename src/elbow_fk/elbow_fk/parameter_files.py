@@ -1,0 +1,34 @@
+"""Reading standard ROS 2 parameter files without ROS.
+
+The nodes get their parameters from these files through rclpy (--params-file);
+the core classes and the offline loop read the very same files with this, so
+both run on the same numbers.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+
+def load_ros_parameters(path: str | Path, node_name: str) -> dict:
+    """The ``ros__parameters`` mapping for ``node_name`` (or ``/**``) in a ROS 2 params file."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ValueError(f'{path}: cannot read parameters file ({exc.strerror})') from None
+    except yaml.YAMLError as exc:
+        raise ValueError(f'{path}: not valid YAML ({exc})') from None
+    if not isinstance(data, dict):
+        raise ValueError(f'{path}: expected a mapping with top key {node_name!r}')
+    for key in (node_name, '/' + node_name, '/**'):
+        if key in data:
+            node = data[key]
+            break
+    else:
+        raise ValueError(f'{path}: no {node_name!r} section (top keys: {sorted(map(str, data))})')
+    if not isinstance(node, dict) or not isinstance(node.get('ros__parameters'), dict):
+        raise ValueError(f'{path}: {node_name!r} must contain a ros__parameters mapping')
+    return dict(node['ros__parameters'])
