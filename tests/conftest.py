@@ -23,3 +23,37 @@ os.environ.pop('ROS_STATIC_PEERS', None)
 @pytest.fixture(scope='session')
 def ros_domain_id() -> int:
     return int(os.environ['ROS_DOMAIN_ID'])
+
+
+@pytest.fixture(scope='session')
+def ros_node():
+    """An rclpy node of the test process, spun on a background thread for the session.
+
+    Tests create their subscriptions/clients on it and watch the graph through it;
+    they must destroy what they create.
+    """
+    import threading
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    rclpy.init()
+    node = rclpy.create_node('elbow_test_observer')
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node
+    executor.shutdown(timeout_sec=2.0)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+@pytest.fixture
+def launched():
+    """A LaunchedGraph that is always stopped (every child ended) after the test."""
+    from elbow_control.launcher import LaunchedGraph
+
+    graph = LaunchedGraph(echo=False)
+    yield graph
+    graph.stop()
