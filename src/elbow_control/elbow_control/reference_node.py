@@ -5,7 +5,8 @@ constant) is built from parameters by elbow_control.references, which refuses an
 profile that leaves the joint ranges: the node then exits with that one line.
 The profile clock starts when the first subscriber appears (until then the t = 0
 value is published), so a graph that is still discovering itself does not miss
-the first ramp. Profile parameters may be changed at run time: the new profile is
+the first ramp; the ~/start service (std_srvs/Trigger) starts it (again) from
+t = 0, and with start:=on_request only that service starts it. Profile parameters may be changed at run time: the new profile is
 validated first (refused with the reason otherwise) and then starts from t = 0.
 """
 
@@ -16,6 +17,7 @@ import math
 from elbow_msgs.msg import ElbowAngles, Topics
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from std_srvs.srv import Trigger
 
 from elbow_control import references
 from elbow_fk import kinematics
@@ -45,6 +47,15 @@ def _profile_params() -> list[Param]:
     return params
 
 
+def start_message(t0_ns: int) -> str:
+    return f'profile started: t = 0 at stamp {t0_ns} ns'
+
+
+def parse_start_message(message: str) -> float:
+    """The stamp [s] of t = 0 from the ~/start service's reply."""
+    return int(message.rsplit('stamp ', 1)[1].split(' ns')[0]) * 1e-9
+
+
 class ReferenceNode(Node):
     node_name = 'reference_node'
 
@@ -54,8 +65,10 @@ class ReferenceNode(Node):
         p = declare_parameters(self, common_params() + _profile_params() + [
             Param('publish_rate_hz', 100.0, 'reference publishing rate [Hz]', (1.0, 2000.0),
                   read_only=True),
-            Param('start_when_subscribed', True, 'start the profile clock when the first '
-                  'subscriber appears (else at start-up)', read_only=True),
+            Param('start', 'on_subscriber', 'when the profile clock starts: on_subscriber (when '
+                  'the first subscriber appears), immediately, or on_request (the ~/start '
+                  'service); until then the t = 0 value is published',
+                  choices=('on_subscriber', 'immediately', 'on_request'), read_only=True),
             Param('geometry_file', '', 'geometry whose joint ranges bound the references; empty = '
                   'the shipped one', read_only=True),
         ])
@@ -66,10 +79,11 @@ class ReferenceNode(Node):
         except references.ReferenceError as exc:
             raise ConfigError(f'reference profile refused: {exc}') from None
         self._t0_ns: int | None = None
-        self._start_when_subscribed = p['start_when_subscribed']
+        self._start = p['start']
         self._pub = self.create_publisher(ElbowAngles, Topics.REFERENCE_ANGLES, 10)
         self.add_on_set_parameters_callback(self._validate_profile_change)
         self.add_post_set_parameters_callback(self._apply_profile_change)
+        self.create_service(Trigger, '~/start', self._on_start)
         self.create_timer(1.0 / p['publish_rate_hz'], self._publish)
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
         self.diagnostics.values.update(profile=lambda: self.get_parameter('profile').value,
@@ -100,6 +114,13 @@ class ReferenceNode(Node):
             self._t0_ns = None
             self.diagnostics.set(OK, f'new {self.get_parameter("profile").value} profile from t = 0')
 
+    def _on_start(self, request, response):
+        self._t0_ns = self.get_clock().now().nanoseconds
+        response.success = True
+        response.message = start_message(self._t0_ns)
+        self.diagnostics.set(OK, f'{self.get_parameter("profile").value} profile started')
+        return response
+
     def _elapsed(self) -> float:
         if self._t0_ns is None:
             return 0.0
@@ -107,8 +128,8 @@ class ReferenceNode(Node):
 
     def _publish(self):
         now = self.get_clock().now()
-        if self._t0_ns is None and (not self._start_when_subscribed
-                                    or self._pub.get_subscription_count() > 0):
+        if self._t0_ns is None and (self._start == 'immediately' or (
+                self._start == 'on_subscriber' and self._pub.get_subscription_count() > 0)):
             self._t0_ns = now.nanoseconds
         theta, phi = self.profile(self._elapsed())
         msg = ElbowAngles(theta=float(theta), phi=float(phi))
