@@ -32,3 +32,17 @@ def load_ros_parameters(path: str | Path, node_name: str) -> dict:
     if not isinstance(node, dict) or not isinstance(node.get('ros__parameters'), dict):
         raise ValueError(f'{path}: {node_name!r} must contain a ros__parameters mapping')
     return dict(node['ros__parameters'])
+
+
+def parameter_comments(path: str | Path) -> dict[str, str]:
+    """The end-of-line comment of each ``key: value  # comment`` line of a parameters file.
+
+    The shipped files justify every value in such a comment; the nodes use it as
+    the parameter's description, so `ros2 param describe` shows the same reason.
+    """
+    comments = {}
+    for line in Path(path).read_text().splitlines():
+        key, sep, rest = line.strip().partition(':')
+        if sep and '#' in rest and not key.startswith('#') and ' ' not in key:
+            comments[key] = rest.split('#', 1)[1].strip()
+    return comments

@@ -24,23 +24,37 @@ from elbow_fk.kinematics import Geometry
 from elbow_fk.node_tools import (ERROR, OK, WARN, Diagnostics, LatencyWindow, Param, StampGuard,
                                  common_params, declare_parameters, other_publishers, run,
                                  stamp_seconds, stream_qos)
-from elbow_fk.parameter_files import load_ros_parameters
+from elbow_fk.parameter_files import load_ros_parameters, parameter_comments
 from elbow_plant_sim.hydraulics import DEFAULT_PARAMS_FILE, NODE_NAME, HydraulicPlant, PlantParams
 
 RUNTIME_SETTABLE = ('payload_mass_kg', 'payload_distance_m')  # picking up an object is safe
 
+# Admissible ranges [SI] of the model's parameters: wide enough for any prosthesis-sized
+# cylinder, narrow enough to catch a unit slip (mm for m, bar for Pa).
+RANGES = {
+    'supply_pressure_pa': (1.0e5, 5.0e7), 'tank_pressure_pa': (0.0, 1.0e6),
+    'bore_diameter_m': (0.002, 0.05), 'rod_diameter_m': (0.001, 0.04),
+    'valve_flow_coefficient': (1.0e-12, 1.0e-6), 'viscous_friction_ns_per_m': (0.0, 1.0e5),
+    'forearm_mass_kg': (0.1, 10.0), 'forearm_com_distance_m': (0.0, 0.5),
+    'forearm_inertia_transverse_kgm2': (0.0, 1.0), 'forearm_inertia_axial_kgm2': (1.0e-6, 1.0),
+    'payload_mass_kg': (0.0, 10.0), 'payload_distance_m': (0.0, 0.6), 'gravity_m_s2': (0.0, 20.0),
+    'hinge_stop_margin_rad': (0.0, 0.0087), 'sensor_noise_std_m': (0.0, 1.0e-3),
+    'sensor_resolution_m': (0.0, 1.0e-3), 'integration_step_s': (1.0e-6, 1.0e-3),
+    'initial_theta_rad': (-1.23, 1.23), 'initial_phi_rad': (-0.01, 1.58),
+}
+
 
 def plant_params() -> list[Param]:
     defaults = load_ros_parameters(DEFAULT_PARAMS_FILE, NODE_NAME)
+    reasons = parameter_comments(DEFAULT_PARAMS_FILE)
     out = []
     for f in fields(PlantParams):
         value = defaults[f.name]
-        description = f'plant model: {f.name} (SI units; see plant.yaml for the justification)'
+        description = f'{f.name} (SI): {reasons.get(f.name, "see plant.yaml")}'
         if isinstance(value, list):
             out.append(Param(f.name, [float(v) for v in value], description, read_only=True))
         else:
-            lo = -1e9 if f.name.startswith('initial_') else 0.0
-            out.append(Param(f.name, float(value), description, (lo, 1e9),
+            out.append(Param(f.name, float(value), description, RANGES[f.name],
                              read_only=f.name not in RUNTIME_SETTABLE))
     return out + [
         Param('sensor_rate_hz', 1000.0, 'rate of the piston-length samples [Hz]', (10.0, 5000.0),
