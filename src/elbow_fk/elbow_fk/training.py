@@ -36,6 +36,9 @@ TYPES = ('feedforward', 'cascade')
 PREPROCESS = ('none', 'zscore', 'mapminmax')
 DTYPE = torch.float64
 OPSET = 17
+# Seed of the shipped fk_cascade30_zscore model: of seeds 0-19 trained with the paper's
+# protocol (runs/study.json, Table 2 column 4) it had the lowest grid max error.
+SHIPPED_SEED = 5
 
 
 # ----------------------------------------------------------------------------- data
@@ -142,7 +145,8 @@ class Architecture:
         return out
 
     def pack(self, parts: dict) -> torch.Tensor:
-        return torch.cat([torch.as_tensor(parts[n], dtype=DTYPE).reshape(-1) for n in self.sizes])
+        return torch.cat([torch.as_tensor(np.array(parts[n], dtype=np.float64)).reshape(-1)
+                          for n in self.sizes])
 
     def forward(self, p: torch.Tensor, xn: torch.Tensor) -> torch.Tensor:
         """Normalised outputs (N, n_out) for normalised inputs (N, n_in)."""
@@ -168,6 +172,63 @@ class Architecture:
         if self.kind == 'cascade':
             blocks.append((eye[None, :, :, None] * xn[:, None, None, :]).reshape(n, o, o * i))
         return torch.cat(blocks, -1).reshape(n * o, -1)
+
+    def _permutation(self) -> torch.Tensor:
+        """Parameter index -> index in the block layout used by ``normal_equations``."""
+        h, i, o = self.hidden, self.n_in, self.n_out
+        m = h + 1 + (i if self.kind == 'cascade' else 0)
+        u = (i + 1) * h
+        perm = [a * h + j for j in range(h) for a in range(i)]  # W1[j, a]
+        perm += [i * h + j for j in range(h)]  # b1[j]
+        perm += [u + k * m + j for k in range(o) for j in range(h)]  # W2[k, j]
+        perm += [u + k * m + h for k in range(o)]  # b2[k]
+        if self.kind == 'cascade':
+            perm += [u + k * m + h + 1 + a for k in range(o) for a in range(i)]  # Wi[k, a]
+        return torch.tensor(perm)
+
+    def normal_equations(self, p: torch.Tensor, xn: torch.Tensor, tn: torch.Tensor):
+        """(J^T J, J^T r, r) for residuals r = outputs - targets, without forming J.
+
+        Uses the network's structure: the hidden-layer columns of J for output k are
+        W2[k, j] (1 - h_j^2) [x, 1], the output-layer columns are [h, 1, (x)] on the
+        rows of that output only. Several times cheaper than ``jacobian`` + matmul;
+        the tests check it against ``jacobian``.
+        """
+        w = self.unpack(p)
+        n, h = xn.shape[0], self.hidden
+        hid = torch.tanh(xn @ w['W1'].T + w['b1'])
+        parts = [hid, torch.ones(n, 1, dtype=xn.dtype)]
+        if self.kind == 'cascade':
+            parts.append(xn)
+        z = torch.cat(parts, 1)  # (N, m): what the output layer weights
+        out_w = torch.cat([w['W2'], w['b2'][:, None]] + ([w['Wi']] if self.kind == 'cascade' else []), 1)
+        r = z @ out_w.T - tn  # (N, O)
+        xt = torch.cat([xn, torch.ones(n, 1, dtype=xn.dtype)], 1)  # (N, I+1)
+        d = 1.0 - hid * hid
+        dd = (xt[:, :, None] * d[:, None, :]).reshape(n, -1)  # (N, (I+1)H), index a*H + j
+        w2 = w['W2']  # (O, H)
+        reps = xt.shape[1]
+        uu = (dd.T @ dd) * (w2.T @ w2).repeat(reps, reps)
+        dz = dd.T @ z  # ((I+1)H, m)
+        zz = z.T @ z
+        ue = (dd * (r @ w2).repeat(1, reps)).sum(0)
+        o, m = self.n_out, z.shape[1]
+        size = uu.shape[0] + o * m
+        g = torch.zeros(size, size, dtype=xn.dtype)
+        e = torch.empty(size, dtype=xn.dtype)
+        nu = uu.shape[0]
+        g[:nu, :nu] = uu
+        e[:nu] = ue
+        w2rep = w2.repeat(1, reps)  # (O, (I+1)H)
+        for k in range(o):
+            sl = slice(nu + k * m, nu + (k + 1) * m)
+            uv = dz * w2rep[k][:, None]
+            g[:nu, sl] = uv
+            g[sl, :nu] = uv.T
+            g[sl, sl] = zz
+            e[sl] = z.T @ r[:, k]
+        perm = self._permutation()
+        return g[perm][:, perm], e[perm], r
 
 
 def nguyen_widrow(arch: Architecture, rng: np.random.Generator, in_min, in_max) -> torch.Tensor:
@@ -263,10 +324,8 @@ def train(data: DataSet, kind: str = 'cascade', hidden: int = 30, preprocess: st
     tstart = time.perf_counter()
 
     def measures(p):
-        r = (arch.forward(p, x_tr) - t_tr).reshape(-1)
-        jac = arch.jacobian(p, x_tr)
-        je = jac.T @ r
-        return float(torch.mean(r * r)), jac.T @ jac, je, 2.0 * float(torch.linalg.norm(je))
+        jj, je, r = arch.normal_equations(p, x_tr, t_tr)
+        return float(torch.mean(r * r)), jj, je, 2.0 * float(torch.linalg.norm(je))
 
     perf, jj, je, grad = measures(p)
     vperf = _mse(arch, p, x_va, t_va) if len(data.val) else float('nan')
@@ -499,7 +558,8 @@ def main(argv=None) -> int:
     ap.add_argument('--type', choices=TYPES, default='cascade')
     ap.add_argument('--hidden', type=int, default=30, help='tansig neurons (default 30)')
     ap.add_argument('--preprocess', choices=PREPROCESS, default='zscore')
-    ap.add_argument('--seed', type=int, default=0, help='seed of the split and the init')
+    ap.add_argument('--seed', type=int, default=SHIPPED_SEED,
+                    help=f'seed of the split and the init (default {SHIPPED_SEED}: the shipped model)')
     ap.add_argument('--epochs', type=int, default=1000)
     ap.add_argument('--max-fail', type=int, default=6,
                     help='validation failures before stopping; 0 disables early stopping')
@@ -523,7 +583,8 @@ def main(argv=None) -> int:
     cfg = LMConfig(epochs=args.epochs, max_fail=args.max_fail, show=0 if args.quiet else args.show)
     data = make_dataset(geom, args.seed, args.step_deg)
     result = train(data, args.type, args.hidden, args.preprocess, args.seed, cfg)
-    meta = export(result, data, geom, args.out, cfg)
+    command = ['train_network'] + [a for a in (sys.argv[1:] if argv is None else argv)]
+    meta = export(result, data, geom, args.out, cfg, extra={'command': command})
     acc = meta['accuracy_grid']
     print(f'{args.out}: {args.type} {args.hidden} {args.preprocess}, {result.epochs} epochs '
           f'(best {result.best_epoch}, {result.stop_reason}), test MSE {result.perf["test"]:.3e}, '
