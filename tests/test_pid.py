@@ -343,7 +343,7 @@ def test_controller_yaml_builds_gains():
     g = PidGains.from_ros_params(params)
     assert g.antiwindup == 'back_calculation'
     assert (g.u_min, g.u_max) == (-1.0, 1.0)
-    assert 10.0 <= g.kp <= 1000.0  # error in metres -> duty: order 100 /m
+    assert 10.0 <= g.kp <= 10000.0  # error in metres -> duty; inside controller_node's range
     assert g.derivative_filter_tau == params['derivative_filter_tau_s']
     assert g.i_clamp is None
     assert params['measurement_timeout_s'] == 0.05 and params['reference_timeout_s'] == 0.5
