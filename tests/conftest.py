@@ -8,6 +8,10 @@ import os
 
 import pytest
 
+# launch_testing files run with `launch_test` on a ROS 2 distribution install; their
+# checks run here through tests/test_system.py.
+collect_ignore_glob = ['launch/*.launch.py']
+
 
 def _pick_domain_id() -> int:
     # Domains 1..100 keep Fast DDS's port formula inside the valid range; 0 is the
