@@ -90,9 +90,11 @@ def run(args) -> dict:
     profile = make_profile(args.profile, reference_params)
     run_time = args.run_time or (profile.duration + 2.0 if math.isfinite(profile.duration) else 10.0)
 
-    rclpy.init()
-    node = rclpy.create_node('elbow_job')
-    executor = SingleThreadedExecutor()
+    # A context of its own: the job may run inside a process that already uses rclpy.
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('elbow_job', context=context)
+    executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
@@ -130,7 +132,7 @@ def run(args) -> dict:
             recorder.close()
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
-        rclpy.try_shutdown()
+        rclpy.try_shutdown(context=context)
 
     summary = {'profile': args.profile, 'run_time_s': run_time, 'profile_start_stamp_s': t_start,
                'exit_codes': {n: c for n, c in codes.items()}}
