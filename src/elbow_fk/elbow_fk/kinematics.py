@@ -57,7 +57,8 @@ class Geometry:
         except OSError as exc:
             raise GeometryError(f'{path}: cannot read geometry file ({exc.strerror})') from None
         except yaml.YAMLError as exc:
-            raise GeometryError(f'{path}: not valid YAML ({exc})') from None
+            from elbow_fk.parameter_files import yaml_problem  # one line, for the nodes' exit message
+            raise GeometryError(f'{path}: not valid YAML ({yaml_problem(exc)})') from None
         if not isinstance(data, dict):
             raise GeometryError(f'{path}: expected a mapping of geometry fields')
         keys = ('platform_points', 'base_points', 'rest_length')
@@ -180,7 +181,26 @@ def inverse_kinematics(geom: Geometry, theta, phi) -> np.ndarray:
 
 def jacobian(geom: Geometry, theta, phi) -> np.ndarray:
     """d(l1, l2)/d(theta, phi), shape (..., 2, 2): rows pistons, columns angles."""
+    if isinstance(theta, float) and isinstance(phi, float):  # one pose: plain floats, same formula
+        try:
+            return np.array(_jacobian_scalar(geom, theta, phi))
+        except (ZeroDivisionError, ValueError, OverflowError):
+            pass  # degenerate or non-finite input: numpy's nan/inf, as for arrays
     return _lengths_and_jacobian(geom, theta, phi)[1]
+
+
+def _jacobian_scalar(geom: Geometry, theta: float, phi: float):
+    """``_lengths_and_jacobian``'s Jacobian for one pose in plain floats (the plant simulator
+    needs one per 1 ms step; numpy on a single pose costs ~20 us, this ~2 us)."""
+    ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi)
+    rows = []
+    for (px, py, pz), (bx, by, bz) in zip(geom.platform_points.tolist(), geom.base_points.tolist()):
+        x = ct * px - st * py
+        u = st * px + ct * py
+        ax, ay, az = x - bx, cp * u - sp * pz - by, sp * u + cp * pz - bz
+        norm = math.sqrt(ax * ax + ay * ay + az * az)
+        rows.append(((-ax * u + (ay * cp + az * sp) * x) / norm, (az * by - ay * bz) / norm))
+    return rows
 
 
 def _newton_update(geom: Geometry, lengths, angles):

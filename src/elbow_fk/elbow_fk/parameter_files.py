@@ -12,6 +12,14 @@ from pathlib import Path
 import yaml
 
 
+def yaml_problem(exc: Exception) -> str:
+    """A YAML parse error on one line: where and what (PyYAML's own text spans several)."""
+    mark = getattr(exc, 'problem_mark', None)
+    where = f'line {mark.line + 1}, column {mark.column + 1}: ' if mark is not None else ''
+    what = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+    return where + ' '.join(str(what).split())
+
+
 def load_ros_parameters(path: str | Path, node_name: str) -> dict:
     """The ``ros__parameters`` mapping for ``node_name`` (or ``/**``) in a ROS 2 params file."""
     path = Path(path)
@@ -20,7 +28,7 @@ def load_ros_parameters(path: str | Path, node_name: str) -> dict:
     except OSError as exc:
         raise ValueError(f'{path}: cannot read parameters file ({exc.strerror})') from None
     except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: not valid YAML ({exc})') from None
+        raise ValueError(f'{path}: not valid YAML ({yaml_problem(exc)})') from None
     if not isinstance(data, dict):
         raise ValueError(f'{path}: expected a mapping with top key {node_name!r}')
     for key in (node_name, '/' + node_name, '/**'):
