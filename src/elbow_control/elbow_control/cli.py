@@ -8,6 +8,8 @@
     elbow topic hz <topic> [--window N] [--duration S] [--timeout S]
     elbow record <out.mcap> [topics...] [--all] [--duration S]
     elbow job [args...]                   (elbow_control.main_job)
+    elbow bench [args...]                 (elbow_control.benchmarks; = make bench)
+    elbow conformance [options] -- <driver command...>   (elbow_plant_sim.conformance)
 
 ``run`` and ``launch`` follow ``ros2 run`` / ``ros2 launch elbow_control elbow.launch.py``
 (both describe the graph through ``elbow_control.graph``). ``topic`` and ``record``
@@ -34,8 +36,12 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == 'job':
         return _job(argv[1:])
+    if argv and argv[0] == 'bench':
+        return _bench(argv[1:])
     if argv and argv[0] == 'run':
         return _run(argv[1:])
+    if argv and argv[0] == 'conformance':
+        return _conformance(argv[1:])
     parser = _parser()
     args = parser.parse_args(argv)
     if not getattr(args, 'func', None):
@@ -54,6 +60,10 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser('run', help='run an executable of a package (like ros2 run)',
                    usage='elbow run <package> <executable> [args...]')
     sub.add_parser('job', help='the main job (elbow_control.main_job)', usage='elbow job [args...]')
+    sub.add_parser('conformance', help='check a hardware driver against docs/hardware_driver.md',
+                   usage='elbow conformance [options] -- <driver command...>')
+    sub.add_parser('bench', help='the 1 kHz loop benchmark (elbow_control.benchmarks)',
+                   usage='elbow bench [--duration S] [--json PATH] [args...]')
 
     la = sub.add_parser('launch', help='start the elbow graph (like ros2 launch elbow_control '
                         'elbow.launch.py)')
@@ -128,6 +138,17 @@ def _job(argv: list[str]) -> int:
         raise
     code = main_job.main(argv)
     return 0 if code is None else int(code)
+
+
+def _bench(argv: list[str]) -> int:
+    from elbow_control import benchmarks  # lazily: it pulls in rclpy, numpy, onnxruntime
+    code = benchmarks.main(argv)
+    return 0 if code is None else int(code)
+
+
+def _conformance(argv: list[str]) -> int:
+    from elbow_plant_sim import conformance  # lazily: it pulls in rclpy and numpy
+    return int(conformance.main(argv) or 0)
 
 
 def _run(argv: list[str]) -> int:

@@ -33,7 +33,6 @@ class ElbowController:
     def __init__(self, geometry: kinematics.Geometry, gains: PidGains):
         self.geometry = geometry
         self.pids = (Pid(gains), Pid(gains))
-        self._poses = np.zeros((2, 2))
 
     def reset(self):
         for pid in self.pids:
@@ -44,13 +43,13 @@ class ElbowController:
             pid.set_gains(gains)
 
     def update(self, reference, measured, dt: float) -> ControlOutput:
-        poses = self._poses
-        poses[0] = reference
-        poses[1] = measured
-        lengths = kinematics.inverse_kinematics(self.geometry, poses[:, 0], poses[:, 1])
-        reference_length, measured_length = lengths[0], lengths[1]
-        error = measured_length - reference_length
-        outs = (self.pids[0].update(-error[0], dt, measurement=measured_length[0]),
-                self.pids[1].update(-error[1], dt, measurement=measured_length[1]))
-        return ControlOutput((float(outs[0].u), float(outs[1].u)), reference_length,
-                             measured_length, error, outs)
+        # Two single poses: the inverse kinematics in plain floats (kinematics' scalar form
+        # of the same Eq. 1-3), several times cheaper than numpy on a (2, 2) array.
+        geom = self.geometry
+        r1, r2 = kinematics._ik_scalar(geom, float(reference[0]), float(reference[1]))
+        m1, m2 = kinematics._ik_scalar(geom, float(measured[0]), float(measured[1]))
+        e1, e2 = m1 - r1, m2 - r2
+        outs = (self.pids[0].update(-e1, dt, measurement=m1),
+                self.pids[1].update(-e2, dt, measurement=m2))
+        return ControlOutput((float(outs[0].u), float(outs[1].u)), np.array((r1, r2)),
+                             np.array((m1, m2)), np.array((e1, e2)), outs)

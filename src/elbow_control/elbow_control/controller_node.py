@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
 from elbow_msgs.msg import ControllerState, DutyCycles, ElbowAngles, Topics
 from rclpy.node import Node
 from std_srvs.srv import Trigger
@@ -26,14 +25,15 @@ from elbow_control.control_law import ElbowController
 from elbow_control.pid import PidGains
 from elbow_fk import kinematics
 from elbow_fk.parameter_files import load_ros_parameters
-from elbow_fk.node_tools import (ERROR, OK, WARN, Diagnostics, Param, StampGuard, common_params,
-                                 declare_parameters, monotonic, other_publishers, run,
-                                 stamp_seconds, stream_qos)
+from elbow_fk.node_tools import (ERROR, OK, WARN, Diagnostics, Param, ParameterCache, StampGuard,
+                                 clock_ns, common_params, declare_parameters, monotonic,
+                                 other_publishers, run, stamp_seconds, stream_qos)
 
 MODE_NAMES = {ControllerState.MODE_WAITING: 'waiting', ControllerState.MODE_RUNNING: 'running',
               ControllerState.MODE_TIMEOUT: 'timeout', ControllerState.MODE_ESTOP: 'emergency stop',
               ControllerState.MODE_FAULT: 'fault'}
 GAIN_PARAMS = ('kp', 'ki', 'kd', 'derivative_filter_tau_s', 'antiwindup', 'tracking_time_constant_s')
+MEASUREMENT_TOLERANCE_RAD = math.radians(2.0)  # measured poses this far outside the joint ranges pass
 
 
 DEFAULTS_FILE = Path(__file__).resolve().parent / 'data' / 'controller.yaml'
@@ -82,6 +82,14 @@ class ControllerNode(Node):
         self.mode = ControllerState.MODE_WAITING
         self._latched: int | None = None  # MODE_ESTOP or MODE_FAULT until reset/resolved
         self._cycle = 0
+        # hot path: cached parameters, a cheap clock read, plain-float range checks and
+        # reused outgoing messages (publish() serialises them at once)
+        self._params = ParameterCache(self, p)
+        self._now_ns = clock_ns(self)
+        (self._th_lo, self._th_hi), (self._ph_lo, self._ph_hi) = (self.geometry.theta_limits,
+                                                                  self.geometry.phi_limits)
+        self._duty = DutyCycles()
+        self._state = ControllerState()
 
         qos = stream_qos(p['qos_reliability'])
         self._duty_pub = self.create_publisher(DutyCycles, Topics.DUTY_CYCLES, qos)
@@ -92,7 +100,9 @@ class ControllerNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.create_timer(p['measurement_timeout_s'] / 5.0, self._watchdog)
-        self.create_timer(0.1, self._check_reference_sources)
+        # 50 Hz, as the plant's commander check: a second source's references are taken
+        # from the moment DDS matches it until this notices (0.1 s let ~50-60 ms through)
+        self.create_timer(0.02, self._check_reference_sources)
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
         self.diagnostics.values.update(mode=lambda: MODE_NAMES[self.mode])
         self.diagnostics.set(WARN, 'waiting for reference and measurement')
@@ -116,7 +126,7 @@ class ControllerNode(Node):
 
     # -- inputs -------------------------------------------------------------
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self._now_ns() * 1e-9
 
     def _on_reference(self, msg: ElbowAngles):
         reason = self._ref_stamps.check(stamp_seconds(msg.header.stamp), self._now())
@@ -135,7 +145,9 @@ class ControllerNode(Node):
         reason = self._stamps.check(stamp, self._now())
         if reason is None and not (math.isfinite(msg.theta) and math.isfinite(msg.phi)):
             reason = 'non_finite_measurement'
-        if reason is None and not self.geometry.in_workspace(msg.theta, msg.phi, np.radians(2.0)):
+        tol = MEASUREMENT_TOLERANCE_RAD  # Geometry.in_workspace(theta, phi, tol), on two floats
+        if reason is None and not (self._th_lo - tol <= msg.theta <= self._th_hi + tol
+                                   and self._ph_lo - tol <= msg.phi <= self._ph_hi + tol):
             reason = 'measurement_out_of_range'
         if reason:
             self.diagnostics.reject(reason, f'measured theta={msg.theta!r} phi={msg.phi!r} rad')
@@ -145,7 +157,8 @@ class ControllerNode(Node):
 
     # -- the control cycle ----------------------------------------------------
     def _control(self, msg: ElbowAngles, stamp: float):
-        reference_fresh = monotonic() - self._last_reference <= self._param('reference_timeout_s')
+        params = self._params
+        reference_fresh = monotonic() - self._last_reference <= params['reference_timeout_s']
         if self._latched is not None:
             return self._hold(self._latched, msg.header, msg)
         if self.reference is None or not reference_fresh:
@@ -154,24 +167,29 @@ class ControllerNode(Node):
         if self.mode != ControllerState.MODE_RUNNING:
             self._restart()
             self._set_mode(ControllerState.MODE_RUNNING, OK, 'tracking the reference')
-        dt = self._param('nominal_period_s') if self._previous_stamp is None else stamp - self._previous_stamp
+        dt = params['nominal_period_s'] if self._previous_stamp is None else stamp - self._previous_stamp
         self._previous_stamp = stamp
         out = self.law.update(self.reference, (msg.theta, msg.phi), dt)
-        duty = DutyCycles(header=msg.header, f1=out.duty[0], f2=out.duty[1])
+        duty = self._duty
+        duty.header = msg.header
+        duty.f1, duty.f2 = out.duty
         self._duty_pub.publish(duty)
         self._cycle += 1
-        if self._cycle % self._param('state_every_n') == 0:
-            state = ControllerState(header=msg.header, mode=self.mode,
-                                    reference_theta=self.reference[0], reference_phi=self.reference[1],
-                                    measured_theta=msg.theta, measured_phi=msg.phi)
-            state.reference_length = out.reference_length
-            state.measured_length = out.measured_length
-            state.error = out.error
-            state.p_term = [o.p for o in out.pid]
-            state.i_term = [o.i for o in out.pid]
-            state.d_term = [o.d for o in out.pid]
-            state.duty = list(out.duty)
-            state.saturated = [bool(o.saturated) for o in out.pid]
+        if self._cycle % params['state_every_n'] == 0:
+            # every field is written each cycle, the arrays in place (no new numpy arrays)
+            state = self._state
+            state.header = msg.header
+            state.mode = self.mode
+            state.reference_theta, state.reference_phi = self.reference
+            state.measured_theta, state.measured_phi = msg.theta, msg.phi
+            state.reference_length[:] = out.reference_length
+            state.measured_length[:] = out.measured_length
+            state.error[:] = out.error
+            a, b = out.pid
+            p, i, d, u = state.p_term, state.i_term, state.d_term, state.duty
+            p[0], p[1], i[0], i[1], d[0], d[1] = a.p, b.p, a.i, b.i, a.d, b.d
+            u[0], u[1] = out.duty
+            state.saturated = [bool(a.saturated), bool(b.saturated)]
             self._state_pub.publish(state)
 
     def _restart(self):
@@ -199,7 +217,7 @@ class ControllerNode(Node):
     def _watchdog(self):
         now = monotonic()
         silent_for = now - self._last_measurement
-        if self._latched is None and silent_for > self._param('measurement_timeout_s') and \
+        if self._latched is None and silent_for > self._params['measurement_timeout_s'] and \
                 self.mode in (ControllerState.MODE_RUNNING, ControllerState.MODE_TIMEOUT):
             header = DutyCycles().header
             header.stamp = self.get_clock().now().to_msg()

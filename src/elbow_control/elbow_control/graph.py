@@ -42,6 +42,8 @@ class NodeSpec:
     ``params_files`` are absolute paths, loaded in order (later files win);
     ``parameters`` are overrides applied after every file (``-p name:=value``).
     ``publishes``/``subscribes`` are the node's topics, so tools can wait on the graph.
+    ``remaps`` are (from, to) name remappings (``-r from:=to``), e.g. to put a relay
+    between two nodes; the topic lists above keep the un-remapped names.
     """
 
     name: str
@@ -52,6 +54,7 @@ class NodeSpec:
     role: str = ''
     publishes: tuple[str, ...] = ()
     subscribes: tuple[str, ...] = ()
+    remaps: tuple[tuple[str, str], ...] = ()
 
     def with_parameters(self, overrides: dict) -> 'NodeSpec':
         """A copy with ``overrides`` merged over this spec's parameters."""
@@ -59,8 +62,10 @@ class NodeSpec:
 
     def ros_arguments(self) -> list[str]:
         """The node's command-line ROS arguments, exactly what launch_ros passes:
-        ``--ros-args -r __node:=<name> --params-file F ... -p k:=v ...``."""
+        ``--ros-args -r __node:=<name> [-r from:=to ...] --params-file F ... -p k:=v ...``."""
         args = ['--ros-args', '-r', f'__node:={self.name}']
+        for source, target in self.remaps:
+            args += ['-r', f'{source}:={target}']
         for path in self.params_files:
             args += ['--params-file', path]
         for key, value in self.parameters.items():

@@ -46,6 +46,7 @@ def _launch_setup(context, *args, **kwargs):
     actions = [
         Node(package=spec.package, executable=spec.executable, name=spec.name,
              parameters=[*spec.params_files, *([dict(spec.parameters)] if spec.parameters else [])],
+             remappings=list(spec.remaps) or None,
              output='screen',
              on_exit=Shutdown(reason=f'{spec.name} exited'))
         for spec in specs

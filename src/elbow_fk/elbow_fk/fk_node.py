@@ -9,6 +9,7 @@ outside the workspace, or whose answer would be, is dropped and counted on
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -18,8 +19,8 @@ from rclpy.node import Node
 
 from elbow_fk import kinematics, network
 from elbow_fk.node_tools import (ERROR, OK, WARN, ConfigError, Diagnostics, LatencyWindow, Param,
-                                 StampGuard, common_params, declare_parameters, run, stamp_seconds,
-                                 stream_qos)
+                                 ParameterCache, StampGuard, clock_ns, common_params,
+                                 declare_parameters, run, stamp_seconds, stream_qos)
 
 
 def fk_params() -> list[Param]:
@@ -52,8 +53,16 @@ class FkNode(Node):
             raise ConfigError(f'{model_path}: the model was trained for another geometry than '
                               f'{self.geometry.source}; retrain it (train_network --geometry ...)')
         self._length_min, self._length_max = reach['length_min'], reach['length_max']
+        # the hot path compares plain floats (numpy on two scalars costs microseconds)
+        (self._lmin1, self._lmin2), (self._lmax1, self._lmax2) = (
+            [float(v) for v in reach['length_min']], [float(v) for v in reach['length_max']])
+        (self._th_lo, self._th_hi), (self._ph_lo, self._ph_hi) = (self.geometry.theta_limits,
+                                                                  self.geometry.phi_limits)
         self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s'])
-        self._input = np.zeros((1, 2))
+        self._params = ParameterCache(self, p)  # per-sample reads without get_parameter()
+        self._now_ns = clock_ns(self)
+        self._input = np.zeros(2)  # one pose, shape (2,): the network's bound-buffer path
+        self._out = ElbowAngles()  # reused: publish() serialises it at once
         self._processing = LatencyWindow()
 
         qos = stream_qos(p['qos_reliability'])
@@ -69,25 +78,31 @@ class FkNode(Node):
 
     def _on_lengths(self, msg: PistonLengths):
         started = time.perf_counter()
-        lengths = self._input
-        lengths[0, 0], lengths[0, 1] = msg.l1, msg.l2
-        reason = self._stamps.check(stamp_seconds(msg.header.stamp),
-                                    self.get_clock().now().nanoseconds * 1e-9)
+        l1, l2 = msg.l1, msg.l2
+        reason = self._stamps.check(stamp_seconds(msg.header.stamp), self._now_ns() * 1e-9)
         if reason:
             return self._reject(reason, msg)
-        if not np.all(np.isfinite(lengths)):
+        if not (math.isfinite(l1) and math.isfinite(l2)):
             return self._reject('non_finite', msg)
-        tol = self._param('workspace_tolerance_m')
-        if np.any(lengths < self._length_min - tol) or np.any(lengths > self._length_max + tol):
+        params = self._params
+        tol = params['workspace_tolerance_m']
+        if (l1 < self._lmin1 - tol or l2 < self._lmin2 - tol
+                or l1 > self._lmax1 + tol or l2 > self._lmax2 + tol):
             return self._reject('outside_workspace', msg)
+        lengths = self._input
+        lengths[0], lengths[1] = l1, l2
         angles = self.net(lengths)
-        for _ in range(self._param('refinement_steps')):
+        for _ in range(params['refinement_steps']):  # one pose: newton_step's scalar path
             angles = kinematics.newton_step(self.geometry, lengths, angles)
-        theta, phi = float(angles[0, 0]), float(angles[0, 1])
-        if not (np.isfinite(theta) and np.isfinite(phi)) or not self.geometry.in_workspace(
-                theta, phi, self._param('angle_tolerance_rad')):
+        theta, phi = float(angles[0]), float(angles[1])
+        tol = params['angle_tolerance_rad']  # Geometry.in_workspace, on two floats
+        if not (math.isfinite(theta) and math.isfinite(phi)
+                and self._th_lo - tol <= theta <= self._th_hi + tol
+                and self._ph_lo - tol <= phi <= self._ph_hi + tol):
             return self._reject('unreachable_answer', msg)
-        out = ElbowAngles(header=msg.header, theta=theta, phi=phi)
+        out = self._out
+        out.header = msg.header
+        out.theta, out.phi = theta, phi
         self._pub.publish(out)
         self._processing.add(time.perf_counter() - started)
         if self.diagnostics.level != OK:

@@ -8,11 +8,13 @@ It lives in elbow_fk because every other elbow package already depends on it
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
@@ -20,12 +22,15 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+# DDS participant profile of every node: a 2 s discovery lease (see the file for why)
+FASTDDS_PROFILE = Path(__file__).resolve().parent / 'data' / 'fastdds_profile.xml'
 
 _TYPES = {
     float: ParameterType.PARAMETER_DOUBLE,
@@ -38,6 +43,30 @@ _TYPES = {
 
 class ConfigError(Exception):
     """A start-up problem with a file or parameter: the node exits with one clear line."""
+
+
+class ParameterValueError(ConfigError):
+    """A start-up parameter value rclpy refused (wrong type, outside its range); ``run``
+    names the parameters file or ``-p`` argument it came from."""
+
+    def __init__(self, name: str, problem: str):
+        super().__init__(f'parameter {name}: {problem}')
+        self.parameter = name
+
+
+_TYPE_WORDS = {float: 'a floating-point number (written with a dot, e.g. 1.0)', int: 'an integer',
+               bool: 'true or false', str: 'a string', list: 'a list of floating-point numbers'}
+
+
+def _refused_value(node: Node, p: 'Param', exc: Exception) -> str:
+    """Why rclpy refused the start-up value of ``p``, in words."""
+    override = getattr(node, '_parameter_overrides', {}).get(p.name)
+    value = getattr(override, 'value', None)
+    if isinstance(exc, InvalidParameterTypeException):
+        return f'expected {_TYPE_WORDS[type(p.default)]}, got {value!r} ({type(value).__name__})'
+    if p.range is not None:
+        return f'{value!r} is outside its range [{p.range[0]}, {p.range[1]}]'
+    return str(exc.args[0] if exc.args else exc)
 
 
 @dataclass(frozen=True)
@@ -70,15 +99,18 @@ def declare_parameters(node: Node, params: Iterable[Param]) -> dict:
             desc.additional_constraints = f'range [{lo}, {hi}]'
         if p.choices:
             desc.additional_constraints = 'one of: ' + ', '.join(p.choices)
-        node.declare_parameter(p.name, p.default, desc)
+        try:
+            node.declare_parameter(p.name, p.default, desc)
+        except ParameterException as exc:  # a file or -p value of the wrong type / out of range
+            raise ParameterValueError(p.name, _refused_value(node, p, exc)) from None
     choices = {p.name: p.choices for p in params if p.choices}
     values = {p.name: node.get_parameter(p.name).value for p in params}
     for name, allowed in choices.items():
         if values[name] not in allowed:
-            raise ConfigError(f'parameter {name}={values[name]!r} is not one of {", ".join(allowed)}')
+            raise ParameterValueError(name, f'{values[name]!r} is not one of {", ".join(allowed)}')
     for p in params:
         if p.range is not None and type(p.default) is float and not math.isfinite(values[p.name]):
-            raise ConfigError(f'parameter {p.name} must be finite')
+            raise ParameterValueError(p.name, f'{values[p.name]!r}: must be finite')
 
     def check_choices(changes):
         for change in changes:
@@ -120,6 +152,35 @@ def stream_qos(reliability: str) -> QoSProfile:
 
 def stamp_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def clock_ns(node: Node) -> Callable[[], int]:
+    """A cheap ``node.get_clock().now().nanoseconds`` for the 1 kHz paths: the same clock
+    (ROS time, so use_sim_time is honoured) read straight from its rcl handle, without
+    building a Time object each call (measured ~0.5 us instead of ~3 us)."""
+    handle = node.get_clock().handle
+    return lambda: handle.get_now().nanoseconds
+
+
+def set_stamp(stamp, nanoseconds: int) -> None:
+    """Write ``nanoseconds`` into a builtin_interfaces/Time in place (as Time.to_msg does)."""
+    stamp.sec, stamp.nanosec = divmod(nanoseconds, 1_000_000_000)
+
+
+class ParameterCache(dict):
+    """Current values of a node's parameters, updated by a post-set callback, so the
+    per-sample callbacks read a dict instead of calling get_parameter() each time.
+    Validation is unchanged: only values rclpy (ranges) and the node's own set
+    callbacks accepted ever reach the cache."""
+
+    def __init__(self, node: Node, values: dict):
+        super().__init__(values)
+        node.add_post_set_parameters_callback(self._update)
+
+    def _update(self, params):
+        for p in params:
+            if p.name in self:
+                self[p.name] = p.value
 
 
 class StampGuard:
@@ -231,6 +292,65 @@ def other_publishers(node: Node, topic: str) -> int:
                if (info.node_name, info.node_namespace) != me)
 
 
+def _ros_arguments(argv) -> list[tuple[str, str]]:
+    """(flag, value) pairs of the ``--params-file``, ``-p`` and ``-r`` ROS arguments."""
+    args, out, inside = list(argv), [], False
+    for i, a in enumerate(args):
+        if a == '--ros-args':
+            inside = True
+        elif a == '--':
+            inside = False
+        elif inside and a in ('--params-file', '-p', '--param', '-r', '--remap') and i + 1 < len(args):
+            out.append(('-p' if a == '--param' else '-r' if a == '--remap' else a, args[i + 1]))
+    return out
+
+
+def check_parameter_files(argv) -> str | None:
+    """The problem with the first ``--params-file`` that cannot be read or is not YAML
+    (one line naming it), else None."""
+    import yaml
+    for flag, path in _ros_arguments(argv):
+        if flag != '--params-file':
+            continue
+        try:
+            with open(path, encoding='utf-8') as f:
+                data = yaml.safe_load(f)
+        except OSError as exc:
+            return f'{path}: cannot read parameters file ({exc.strerror})'
+        except (yaml.YAMLError, UnicodeDecodeError) as exc:
+            from elbow_fk.parameter_files import yaml_problem
+            return f'{path}: not a valid YAML parameters file ({yaml_problem(exc)})'
+        if not isinstance(data, dict):
+            return f'{path}: not a parameters file (expected <node name>: ros__parameters: ...)'
+    return None
+
+
+def parameter_origin(argv, node_name: str, parameter: str) -> str:
+    """Where the start-up value of ``parameter`` came from: its ``-p`` argument (those win),
+    else the last ``--params-file`` that sets it for ``node_name`` or ``/**``."""
+    import yaml
+    pairs = _ros_arguments(argv)
+    for flag, value in pairs:
+        if flag == '-r' and value.startswith('__node:='):
+            node_name = value.split(':=', 1)[1]
+    origin = 'the command line'
+    for flag, value in pairs:
+        if flag == '-p' and value.split(':=', 1)[0] == parameter:
+            return f'-p {value}'
+        if flag == '--params-file':
+            try:
+                with open(value, encoding='utf-8') as f:
+                    data = yaml.safe_load(f) or {}
+            except (OSError, yaml.YAMLError, UnicodeDecodeError):
+                continue
+            for section in ('/**', node_name, '/' + node_name):
+                entry = data.get(section) if isinstance(data, dict) else None
+                params = entry.get('ros__parameters') if isinstance(entry, dict) else None
+                if isinstance(params, dict) and parameter in params:
+                    origin = value
+    return origin
+
+
 def run(node_factory: Callable[[], Node], argv=None) -> int:
     """Common ``main`` of every elbow node.
 
@@ -245,7 +365,20 @@ def run(node_factory: Callable[[], Node], argv=None) -> int:
     is still up, so it can still command the valves shut before the node goes.
     """
     argv = sys.argv if argv is None else argv
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    # Before the first participant exists: a crashed node's endpoints then leave the
+    # graph within 2 s, not Fast DDS's default 20 s (a user's own profile file wins).
+    os.environ.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', str(FASTDDS_PROFILE))
+    name = getattr(node_factory, 'node_name', 'elbow')
+    # rcl's own parse errors come with a C log line and a traceback: check files first
+    problem = check_parameter_files(argv)
+    if problem is None:
+        try:
+            rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        except RuntimeError as exc:  # rclpy's RCLError: arguments rcl could not parse
+            problem = str(exc).split(', at /')[0].replace('\n', ' ')
+    if problem is not None:
+        print(f'{name}: error: {problem}', file=sys.stderr)
+        return 2
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stop.append(signum))
@@ -254,7 +387,9 @@ def run(node_factory: Callable[[], Node], argv=None) -> int:
         try:
             node = node_factory()
         except (ConfigError, OSError, ValueError) as exc:
-            print(f'{getattr(node_factory, "node_name", "elbow")}: error: {exc}', file=sys.stderr)
+            where = (parameter_origin(argv, name, exc.parameter) + ': '
+                     if isinstance(exc, ParameterValueError) else '')
+            print(f'{name}: error: {where}{exc}', file=sys.stderr)
             return 2
         executor = (SingleThreadedExecutor() if node.get_parameter('executor').value == 'single_threaded'
                     else _events_executor())

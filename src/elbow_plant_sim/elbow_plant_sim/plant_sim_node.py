@@ -20,10 +20,10 @@ from elbow_msgs.msg import DutyCycles, ElbowAngles, PistonLengths, Topics
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from elbow_fk.kinematics import Geometry
-from elbow_fk.node_tools import (ERROR, OK, WARN, Diagnostics, LatencyWindow, Param, StampGuard,
-                                 common_params, declare_parameters, other_publishers, run,
-                                 stamp_seconds, stream_qos)
+from elbow_fk.kinematics import Geometry, check_workspace
+from elbow_fk.node_tools import (ERROR, OK, WARN, Diagnostics, LatencyWindow, Param, ParameterCache,
+                                 StampGuard, clock_ns, common_params, declare_parameters,
+                                 other_publishers, run, set_stamp, stamp_seconds, stream_qos)
 from elbow_fk.parameter_files import load_ros_parameters, parameter_comments
 from elbow_plant_sim.hydraulics import DEFAULT_PARAMS_FILE, NODE_NAME, HydraulicPlant, PlantParams
 
@@ -78,18 +78,25 @@ class PlantSimNode(Node):
         super().__init__(self.node_name)
         p = declare_parameters(self, common_params() + plant_params())
         self.geometry = Geometry.from_yaml(p['geometry_file'] or None)
+        check_workspace(self.geometry)  # as fk_node and controller_node: one-to-one, reachable
         model_keys = [f.name for f in fields(PlantParams)]
         self.model = PlantParams.from_ros_params({k: p[k] for k in model_keys})
         self.plant = HydraulicPlant(self.model, self.geometry)
         self.rng = np.random.default_rng(p['random_seed'])
         self._period = 1.0 / p['sensor_rate_hz']
         self._truth_every_n = p['truth_every_n']
+        # hot path: cached parameters, a cheap clock read, one reused sample message
+        self._params = ParameterCache(self, p)
+        self._now_ns = clock_ns(self)
+        self._msg = PistonLengths()
+        self._msg.header.frame_id = 'elbow_base'
 
         self.command = (0.0, 0.0)  # valves closed until a valid command arrives
         self._last_command = -math.inf
         self._timed_out = False
         self._latched_estop = False
         self._conflict = 0
+        self._sources = 0  # nodes publishing duty_cycles, as last counted
         self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s'])
         self.latency = LatencyWindow()
         self._ticks = self._late = 0
@@ -104,12 +111,14 @@ class PlantSimNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.create_timer(self._period, self._tick)
-        self.create_timer(0.1, self._check_command_sources)
+        # 50 Hz: a second commander's messages reach us from the moment DDS matches it,
+        # so this period bounds how long its commands can be applied (0.1 s let ~110 ms through)
+        self.create_timer(0.02, self._check_command_sources)
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
         self.diagnostics.values.update(
             valves=lambda: 'open' if self.command != (0.0, 0.0) else f'closed ({self._valves_reason})',
             latency=self.latency.summary, cycles=lambda: self._ticks,
-            late_cycles=lambda: self._late, command_sources=lambda: self._conflict or 1,
+            late_cycles=lambda: self._late, command_sources=lambda: self._sources,
             at_end_stop=lambda: self.plant.at_end_stop.tolist())
         self.diagnostics.set(WARN, 'valves closed: waiting for the first valid command')
 
@@ -132,7 +141,7 @@ class PlantSimNode(Node):
         self.diagnostics.set(level, f'valves closed: {reason}')
 
     def _on_command(self, msg: DutyCycles):
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now = self._now_ns() * 1e-9
         stamp = stamp_seconds(msg.header.stamp)
         reason = self._stamps.check(stamp, now)
         if reason is None and not (math.isfinite(msg.f1) and math.isfinite(msg.f2)):
@@ -154,10 +163,12 @@ class PlantSimNode(Node):
 
     def _check_command_sources(self):
         sources = other_publishers(self, Topics.DUTY_CYCLES)
+        self._sources = sources  # before any report below, so that report carries it
         if sources > 1:
-            if self._conflict <= 1:
-                self._close_valves(f'{sources} nodes publish duty cycles, expected one')
+            first = self._conflict <= 1
             self._conflict = sources
+            if first:
+                self._close_valves(f'{sources} nodes publish duty cycles, expected one')
         elif self._conflict > 1:
             self._conflict = 0
             self._close_valves('single commander again: waiting for its next command', WARN)
@@ -171,16 +182,16 @@ class PlantSimNode(Node):
         if dt > 1.5 * self._period:
             self._late += 1
         silent = now - self._last_command
-        if silent > self._param('command_timeout_s') and not self._timed_out:
+        if silent > self._params['command_timeout_s'] and not self._timed_out:
             self._timed_out = True
             if math.isfinite(silent):
                 self._close_valves(f'no valid command for {silent * 1e3:.0f} ms')
         # A stalled process must not turn into one huge integration step.
         self.plant.step(self.command, min(dt, 0.05))
         l1, l2 = self.plant.measure(self.rng)
-        msg = PistonLengths(l1=float(l1), l2=float(l2))
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = 'elbow_base'
+        msg = self._msg  # reused: publish() serialises it at once
+        msg.l1, msg.l2 = float(l1), float(l2)
+        set_stamp(msg.header.stamp, self._now_ns())
         self._pub.publish(msg)
         if self._truth_every_n and self._ticks % self._truth_every_n == 0:
             theta, phi = self.plant.pose
