@@ -63,7 +63,7 @@ class ReferenceNode(Node):
         super().__init__(self.node_name)
         self._profile_keys = [p.name for p in _profile_params()]
         p = declare_parameters(self, common_params() + _profile_params() + [
-            Param('publish_rate_hz', 100.0, 'reference publishing rate [Hz]', (1.0, 2000.0),
+            Param('publish_rate_hz', 1000.0, 'reference publishing rate [Hz]', (1.0, 2000.0),
                   read_only=True),
             Param('start', 'on_subscriber', 'when the profile clock starts: on_subscriber (when '
                   'the first subscriber appears), immediately, or on_request (the ~/start '
