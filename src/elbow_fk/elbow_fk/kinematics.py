@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 DEFAULT_GEOMETRY_FILE = Path(__file__).resolve().parent / 'data' / 'geometry.yaml'
 
@@ -51,16 +50,9 @@ class Geometry:
 
     @classmethod
     def from_yaml(cls, path: str | Path | None = None) -> Geometry:
+        from elbow_fk.parameter_files import read_yaml_mapping
         path = Path(path) if path else DEFAULT_GEOMETRY_FILE
-        try:
-            data = yaml.safe_load(path.read_text())
-        except OSError as exc:
-            raise GeometryError(f'{path}: cannot read geometry file ({exc.strerror})') from None
-        except yaml.YAMLError as exc:
-            from elbow_fk.parameter_files import yaml_problem  # one line, for the nodes' exit message
-            raise GeometryError(f'{path}: not valid YAML ({yaml_problem(exc)})') from None
-        if not isinstance(data, dict):
-            raise GeometryError(f'{path}: expected a mapping of geometry fields')
+        data = read_yaml_mapping(path, 'geometry file', GeometryError)
         keys = ('platform_points', 'base_points', 'rest_length')
         missing = [k for k in keys if k not in data]
         if missing:

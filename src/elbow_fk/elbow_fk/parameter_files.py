@@ -20,17 +20,24 @@ def yaml_problem(exc: Exception) -> str:
     return where + ' '.join(str(what).split())
 
 
-def load_ros_parameters(path: str | Path, node_name: str) -> dict:
-    """The ``ros__parameters`` mapping for ``node_name`` (or ``/**``) in a ROS 2 params file."""
+def read_yaml_mapping(path: str | Path, what: str, error=ValueError) -> dict:
+    """The top-level mapping of a YAML file; ``error`` with one line naming the file
+    (as ``what``, e.g. 'parameters file') if it cannot be read, parsed, or is no mapping."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
     except OSError as exc:
-        raise ValueError(f'{path}: cannot read parameters file ({exc.strerror})') from None
+        raise error(f'{path}: cannot read {what} ({exc.strerror})') from None
     except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: not valid YAML ({yaml_problem(exc)})') from None
+        raise error(f'{path}: not valid YAML ({yaml_problem(exc)})') from None
     if not isinstance(data, dict):
-        raise ValueError(f'{path}: expected a mapping with top key {node_name!r}')
+        raise error(f'{path}: expected a mapping in the {what}')
+    return data
+
+
+def load_ros_parameters(path: str | Path, node_name: str) -> dict:
+    """The ``ros__parameters`` mapping for ``node_name`` (or ``/**``) in a ROS 2 params file."""
+    data = read_yaml_mapping(path, f'parameters file (top key {node_name!r})')
     for key in (node_name, '/' + node_name, '/**'):
         if key in data:
             node = data[key]
