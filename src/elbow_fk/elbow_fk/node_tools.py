@@ -29,7 +29,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
-# DDS participant profile of every node: a 2 s discovery lease (see the file for why)
+# DDS participant profile of every node: 2 s discovery lease, 20 ms SHM health check (the file says why)
 FASTDDS_PROFILE = Path(__file__).resolve().parent / 'data' / 'fastdds_profile.xml'
 
 _TYPES = {
@@ -366,7 +366,8 @@ def run(node_factory: Callable[[], Node], argv=None) -> int:
     """
     argv = sys.argv if argv is None else argv
     # Before the first participant exists: a crashed node's endpoints then leave the
-    # graph within 2 s, not Fast DDS's default 20 s (a user's own profile file wins).
+    # graph within 2 s, not Fast DDS's default 20 s, and a hung reader cannot block our
+    # publish() for 1 s (a user's own profile file wins).
     os.environ.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', str(FASTDDS_PROFILE))
     name = getattr(node_factory, 'node_name', 'elbow')
     # rcl's own parse errors come with a C log line and a traceback: check files first
