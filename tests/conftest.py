@@ -4,7 +4,6 @@ Each pytest session picks its own ROS_DOMAIN_ID (from its process id, so two run
 one machine differ) and keeps discovery on this host. Subprocesses inherit both.
 """
 
-import importlib.util
 import os
 
 import pytest
@@ -23,13 +22,6 @@ def _pick_domain_id() -> int:
 os.environ['ROS_DOMAIN_ID'] = os.environ.get('ELBOW_TEST_DOMAIN_ID', str(_pick_domain_id()))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
-# The test process's own participants (ros_node, probes) use the nodes' Fast DDS profile
-# (elbow_fk/data/fastdds_profile.xml: 2 s lease, 20 ms shared-memory health check), so a
-# node a test hangs or kills cannot stall the watcher's transport for a second.
-_elbow_fk = importlib.util.find_spec('elbow_fk')
-if _elbow_fk is not None and _elbow_fk.origin:
-    os.environ.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', os.path.join(
-        os.path.dirname(_elbow_fk.origin), 'data', 'fastdds_profile.xml'))
 
 
 @pytest.fixture(scope='session')
