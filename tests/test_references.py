@@ -258,7 +258,7 @@ def yaml_params():
 
 def test_reference_yaml_matches_defaults():
     params = yaml_params()
-    assert params['profile'] == 'trapezoid' and params['publish_rate_hz'] == 1000.0
+    assert params['profile'] == 'trapezoid' and params['publish_rate_hz'] == 100.0
     assert params['csv_file'] == ''
     for kind, keys in PROFILE_DEFAULTS.items():
         for key, value in keys.items():

@@ -53,6 +53,9 @@ def fake_prefix(tmp_path):
         config = prefix / 'share' / package / 'config'
         config.mkdir(parents=True, exist_ok=True)
         (config / filename).write_text(f'{name}:\n  ros__parameters:\n    from_file: {name}\n')
+        (prefix / 'share' / 'elbow_control' / 'config').mkdir(parents=True, exist_ok=True)
+        (prefix / 'share' / 'elbow_control' / 'config' / graph_mod.REALTIME_FILE).write_text(
+            '/**:\n  ros__parameters:\n    realtime: true\n')
         exe = prefix / 'lib' / package / executable
         exe.parent.mkdir(parents=True, exist_ok=True)
         exe.write_text(f'#!{sys.executable}\nimport runpy, sys\nsys.argv[0] = __file__\n'
@@ -288,7 +291,7 @@ def test_launch_file_builds_the_graph(launch_stubs, fake_prefix, monkeypatch):
     ld = module.generate_launch_description()
     args = {e.name: e for e in ld.entities if type(e).__name__ == 'DeclareLaunchArgument'}
     assert {n: a.default_value for n, a in args.items()} == {
-        'use_sim': 'true', 'profile': 'trapezoid', 'run_time': '0'}
+        'use_sim': 'true', 'profile': 'trapezoid', 'realtime': 'false', 'run_time': '0'}
     (opaque,) = [e for e in ld.entities if type(e).__name__ == 'OpaqueFunction']
 
     def evaluate(**overrides):
@@ -312,6 +315,13 @@ def test_launch_file_builds_the_graph(launch_stubs, fake_prefix, monkeypatch):
     assert nodes[0].parameters[-1] == {'profile': 'sine'}
     (timer,) = [a for a in actions if type(a).__name__ == 'TimerAction']
     assert timer.period == 12.5 and [type(a).__name__ for a in timer.actions] == ['Shutdown']
+    realtime_file = graph_mod.config_file('elbow_control', graph_mod.REALTIME_FILE)
+    for plain, rt in zip(nodes, [a for a in evaluate(use_sim='false', realtime='true')
+                                 if type(a).__name__ == 'Node']):
+        files = [p for p in rt.parameters if isinstance(p, str)]
+        assert files == [p for p in plain.parameters if isinstance(p, str)] + [realtime_file]
+    with pytest.raises(ValueError):
+        evaluate(realtime='maybe')
     with pytest.raises(ValueError):
         evaluate(run_time='-1')
     with pytest.raises(ValueError):

@@ -13,10 +13,14 @@ One command runs, side by side in one invocation (interleaved, ``--repeats`` rou
 Per graph configuration, measured over the window [warm-up end, warm-up end + duration]:
 
   sensor rate        plant_sim_node diagnostics: cycles / wall time
-  late/missed        control cycles late or missed: gaps in the header stamps of
-                     /controller_state (one per control cycle, stamp = the sensor sample's)
-                     against the 1 kHz schedule; a gap of g periods (> 1.5) counts g - 1.
-                     This includes the plant's own late ticks (also shown alone: plant late)
+  late/missed        control cycles late or missed, counted where the loop closes
+                     (plant_sim_node diagnostics): late sensor ticks (timer period > 1.5
+                     nominal, also shown alone: plant late) + samples whose command did not
+                     arrive within one period (late_commands, or never: cycles - commands)
+  seen outside       the same from outside: gaps in the header stamps of /controller_state
+                     (one per control cycle, stamp = the sensor sample's) at the benchmark's
+                     own subscriber; a gap of g periods (> 1.5) counts g - 1. It also counts
+                     what that subscriber (normal priority, not pinned) itself misses
   latency            sensor-to-command latency where the command arrives (plant
                      diagnostics latency_*: now - stamp of the sample the command came from).
                      The node keeps the last 5000 samples, so the run is read as back-to-back
@@ -98,6 +102,27 @@ def machine_info() -> dict:
     except (OSError, subprocess.SubprocessError):
         pass
     return info
+
+
+# Configs named EXECUTOR/RELIABILITY@rt run with elbow_control's realtime.yaml layered on
+# (the graph) and the same scheduling for the ping-pong pair (ping beside the plant,
+# pong on the fk core).
+REALTIME_VARIANT = 'rt'
+
+
+def is_realtime(variant: str) -> bool:
+    """'rt' and 'rt_<anything>' (rt plus that variant's own settings) run real-time."""
+    return variant == REALTIME_VARIANT or variant.startswith(REALTIME_VARIANT + '_')
+
+
+def _realtime_pingpong_parameters(role: str) -> list[str]:
+    from elbow_control.graph import REALTIME_FILE, config_file
+    from elbow_fk.parameter_files import load_ros_parameters
+    node = 'plant_sim_node' if role == 'ping' else 'fk_node'
+    params = load_ros_parameters(config_file('elbow_control', REALTIME_FILE), node)
+    return [arg for key in ('realtime_priority', 'cpu_affinity', 'cpu_dma_latency_us')
+            for arg in ('-p', f"{key}:={params[key]!r}" if isinstance(params[key], str)
+                        else f'{key}:={params[key]}')]
 
 
 # ------------------------------------------------------------------------------ observer
@@ -244,6 +269,8 @@ def variant_env(args, variant: str) -> dict | None:
         return None
     env = dict(os.environ)
     for key, value in args.variants[variant].items():
+        if '.' in key:  # NODE.PARAM: a parameter override (run_graph_config), not environment
+            continue
         if key == 'PYTHONPATH' and env.get('PYTHONPATH'):
             value = value + os.pathsep + env['PYTHONPATH']
         env[key] = value
@@ -260,11 +287,13 @@ def run_graph_config(obs: Observer, executor: str, reliability: str, args, log,
     extra['reference_node']['trapezoid_repeats'] = 0  # the Fig. 12 trapezoids, forever
     if args.rate:
         extra['plant_sim_node']['sensor_rate_hz'] = float(args.rate)
-    for item in args.set:
+    variant_params = [f'{k}={v}' for k, v in args.variants.get(variant, {}).items() if '.' in k]
+    for item in args.set + variant_params:
         key, _, value = item.partition('=')
         node, _, param = key.partition('.')
-        extra.setdefault(node, {})[param] = graph_mod.parse_parameter_value(value)
-    specs = graph_mod.elbow_graph(extra_parameters=extra)
+        for name in graph_mod.NODE_NAMES if node == '*' else (node,):
+            extra.setdefault(name, {})[param] = graph_mod.parse_parameter_value(value)
+    specs = graph_mod.elbow_graph(extra_parameters=extra, realtime=is_realtime(variant))
     reference = next(s for s in specs if s.role == graph_mod.REFERENCE)
     loop = [s for s in specs if s is not reference]
     period = 1.0 / float(extra['plant_sim_node'].get('sensor_rate_hz', 1000.0))
@@ -325,10 +354,17 @@ def run_graph_config(obs: Observer, executor: str, reliability: str, args, log,
         result['plant_late_fraction'] = (int(last['late_cycles']) - int(first['late_cycles'])) / max(1, cycles)
         commands = int(last.get('latency_samples', 0)) - int(first.get('latency_samples', 0))
         result['commands_per_sample'] = commands / max(1, cycles)
+        if 'commands' in last and 'commands' in first:
+            delta = {k: int(last[k]) - int(first[k]) for k in ('late_cycles', 'commands', 'late_commands')}
+            in_time = delta['commands'] - delta['late_commands']
+            result['loop_late_or_missed'] = delta['late_cycles'] + max(0, cycles - in_time)
+            result['loop_late_or_missed_fraction'] = result['loop_late_or_missed'] / max(1, cycles)
+            result['late_command_fraction'] = delta['late_commands'] / max(1, cycles)
     start_lat = int((plant_before[-1][1] if plant_before else {}).get('latency_samples', 0))
     start_fk = int((fk_before[-1][1] if fk_before else {}).get('processing_samples', 0))
     result['latency'] = windowed(plant, 'latency', start_lat)
     result['fk_processing'] = windowed(fk, 'processing', start_fk)
+    result['fk_compute'] = windowed(fk, 'compute', start_fk)
     result.update(control_cycle_stats(obs.stamps, obs.arrivals, period))
     result['cpu_percent'] = {name: (100.0 * (cpu1[name] - cpu0[name]) / wall
                                     if cpu0[name] is not None and cpu1[name] is not None else None)
@@ -347,7 +383,8 @@ def run_graph_config(obs: Observer, executor: str, reliability: str, args, log,
 def _short(r: dict) -> str:
     lat = r.get('latency', {})
     return (f"rate {r.get('sensor_rate_hz', math.nan):.1f} Hz, late/missed "
-            f"{100 * r.get('late_or_missed_fraction', math.nan):.3f} %, latency "
+            f"{100 * r.get('loop_late_or_missed_fraction', math.nan):.3f} % "
+            f"(seen outside {100 * r.get('late_or_missed_fraction', math.nan):.3f} %), latency "
             f"{lat.get('median_ms', math.nan):.3f}/{lat.get('p99_ms', math.nan):.3f} ms, load "
             f"{r['load_average'][0]:.1f}")
 
@@ -361,7 +398,10 @@ def run_pingpong(executor: str, reliability: str, args, log, variant: str = '') 
         return [sys.executable, '-m', 'elbow_control.pingpong', '--ros-args', '-r',
                 f'__node:=elbow_bench_{role}', '-p', f'role:={role}', '-p', f'executor:={executor}',
                 '-p', f'qos_reliability:={reliability}', '-p', f'rate_hz:={float(args.rate or 1000.0)}',
-                '-p', f'duration_s:={float(args.pingpong_duration)}']
+                '-p', f'duration_s:={float(args.pingpong_duration)}'] + [
+                    arg for item in args.set if item.startswith('*.')
+                    for arg in ('-p', item[2:].replace('=', ':=', 1))] + (  # e.g. realtime_priority
+                    _realtime_pingpong_parameters(role) if is_realtime(variant) else [])
     graph = LaunchedGraph(echo=False, env=variant_env(args, variant))
     try:
         graph.start_process('pong', argv('pong'))
@@ -580,21 +620,25 @@ def _f(value, fmt='{:.3f}'):
 
 def table(report: dict) -> str:
     """The markdown table (one row per configuration) and the lower-bound lines."""
-    rows = ['| config | sensor rate [Hz] | late/missed cycles [%] | plant late ticks [%] | '
-            'latency median / p99 [ms] | fk processing median / p99 [us] | '
+    rows = ['| config | sensor rate [Hz] | late/missed cycles [%] (seen outside) | plant late ticks [%] | '
+            'latency median / p99 [ms] | fk processing median / p99 [us] (of which before publish) | '
             'CPU plant / fk / controller / reference [% core] | ping-pong RTT median / p99 [ms] | '
             'latency / (3 x RTT/2) | load (1 min) |',
             '|' + '---|' * 10]
     for config, r in report['graph'].items():
         lat, fkp, cpu = r.get('latency', {}), r.get('fk_processing', {}), r.get('cpu_percent', {})
+        fkc = r.get('fk_compute', {})
         pp = report.get('pingpong', {}).get(config, {})
         rows.append(
             f"| {config} | {_f(r.get('sensor_rate_hz'), '{:.1f}')} "
-            f"| {_f(100 * r['late_or_missed_fraction'] if 'late_or_missed_fraction' in r else None, '{:.3f}')} "
+            f"| {_f(100 * r['loop_late_or_missed_fraction'] if 'loop_late_or_missed_fraction' in r else None, '{:.3f}')} "
+            f"({_f(100 * r['late_or_missed_fraction'] if 'late_or_missed_fraction' in r else None, '{:.3f}')}) "
             f"| {_f(100 * r['plant_late_fraction'] if 'plant_late_fraction' in r else None, '{:.3f}')} "
             f"| {_f(lat.get('median_ms'))} / {_f(lat.get('p99_ms'))} "
             f"| {_f(1e3 * fkp['median_ms'] if 'median_ms' in fkp else None, '{:.1f}')} / "
             f"{_f(1e3 * fkp['p99_ms'] if 'p99_ms' in fkp else None, '{:.1f}')} "
+            f"({_f(1e3 * fkc['median_ms'] if 'median_ms' in fkc else None, '{:.1f}')} / "
+            f"{_f(1e3 * fkc['p99_ms'] if 'p99_ms' in fkc else None, '{:.1f}')}) "
             f"| {' / '.join(_f(cpu.get(n), '{:.0f}') for n in ('plant_sim_node', 'fk_node', 'controller_node', 'reference_node'))} "
             f"| {_f(pp.get('rtt_median_ms'))} / {_f(pp.get('rtt_p99_ms'))} "
             f"| {_f(r.get('latency_vs_pingpong'), '{:.2f}')} "
@@ -637,13 +681,17 @@ def parse_args(argv=None):
     ap.add_argument('--no-callbacks', action='store_true', help='skip the in-process callback benchmark')
     ap.add_argument('--rate', type=float, default=None, help='sensor rate [Hz] (default: plant.yaml)')
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
-                    help='extra parameter override for every graph run (repeatable)')
+                    help='extra parameter override for every graph run (repeatable; NODE = * sets it on every node)')
     ap.add_argument('--observer-executor', choices=EXECUTORS, default='events',
                     help="executor of the benchmark's own observer node (default events: least CPU)")
     ap.add_argument('--json', metavar='PATH', help='also write every figure as JSON')
     ap.add_argument('--variant', action='append', default=[], metavar='NAME:KEY=VALUE[,KEY=VALUE]',
-                    help='extra environment for the configs named EXECUTOR/RELIABILITY@NAME, e.g. '
-                         'udp:FASTDDS_BUILTIN_TRANSPORTS=UDPv4 or old:PYTHONPATH=/path/to/other/code')
+                    help='extra environment (KEY=VALUE) or parameters (NODE.PARAM=VALUE, NODE = * for '
+                         'all) for the configs named EXECUTOR/RELIABILITY@NAME, e.g. '
+                         'udp:FASTDDS_BUILTIN_TRANSPORTS=UDPv4, old:PYTHONPATH=/path/to/other/code or '
+                         "pinned:fk_node.cpu_affinity='1',plant_sim_node.cpu_affinity='0'. The variant "
+                         f'{REALTIME_VARIANT!r} needs no --variant: it layers config/realtime.yaml on every '
+                         f'node; a variant named {REALTIME_VARIANT}_NAME does that and adds its own settings')
     ap.add_argument('--callbacks-only', type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     args.variants = {}
@@ -660,6 +708,8 @@ def parse_args(argv=None):
         if executor not in EXECUTORS or reliability not in RELIABILITIES:
             ap.error(f'--configs: {item!r} is not EXECUTOR/RELIABILITY[@VARIANT] with EXECUTOR in '
                      f'{EXECUTORS} and RELIABILITY in {RELIABILITIES}')
+        if variant == REALTIME_VARIANT:
+            args.variants.setdefault(REALTIME_VARIANT, {})
         if variant and variant not in args.variants:
             ap.error(f'--configs: variant {variant!r} has no --variant {variant}:KEY=VALUE')
         configs.append((executor, reliability, variant))
@@ -701,10 +751,10 @@ def main(argv=None) -> int:
                 key = config_name(executor, reliability, variant)
                 try:
                     if args.pingpong_duration > 0:
-                        pp_runs.setdefault(key, []).append(
-                            run_pingpong(executor, reliability, args, log, variant))
-                    graph_runs.setdefault(key, []).append(
-                        run_graph_config(obs, executor, reliability, args, log, variant))
+                        pingpong = run_pingpong(executor, reliability, args, log, variant)
+                        pp_runs.setdefault(key, []).append(pingpong)
+                    result = run_graph_config(obs, executor, reliability, args, log, variant)
+                    graph_runs.setdefault(key, []).append(result)
                 except (RuntimeError, TimeoutError, OSError, ValueError) as exc:
                     log(f'  {key}: FAILED: {exc}')
                     failures.append(f'{key}: {exc}')

@@ -1,7 +1,7 @@
 """``elbow``: the command-line tools of the pip-installed stack (no ros2cli here).
 
     elbow run <package> <executable> [args...]
-    elbow launch [--no-sim] [--profile NAME] [--run-time S] [--set node.param=value ...]
+    elbow launch [--no-sim] [--realtime] [--profile NAME] [--run-time S] [--set node.param=value ...]
                  [--keep-going] [--extra NAME='command ...'] [--no-color]
     elbow topic list [--wait S]
     elbow topic echo <topic> [--once] [--count N] [--timeout S] [--type pkg/msg/Type]
@@ -69,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
                         'elbow.launch.py)')
     la.add_argument('--no-sim', action='store_true',
                     help='leave plant_sim_node out (a hardware driver takes its place)')
+    la.add_argument('--realtime', action='store_true',
+                    help='add config/realtime.yaml to every node (SCHED_FIFO, pinned CPUs; needs root '
+                         'or CAP_SYS_NICE), as realtime:=true of the launch file')
     la.add_argument('--profile', default='trapezoid', help='reference profile (default: trapezoid)')
     la.add_argument('--run-time', type=float, default=0.0, metavar='S',
                     help='stop everything after S seconds (default 0: until Ctrl-C)')
@@ -199,7 +202,7 @@ def _launch(args) -> int:
             raise ValueError(f'--run-time {args.run_time:g}: must be >= 0 (0 = until Ctrl-C)')
         extra_params = parse_set_options(args.set)
         specs = elbow_graph(use_sim=not args.no_sim, profile=args.profile,
-                            extra_parameters=extra_params)
+                            extra_parameters=extra_params, realtime=args.realtime)
         extra = []
         for item in args.extra:
             name, sep, command = item.partition('=')

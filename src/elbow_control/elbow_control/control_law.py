@@ -53,3 +53,58 @@ class ElbowController:
                 self.pids[1].update(-e2, dt, measurement=m2))
         return ControlOutput((float(outs[0].u), float(outs[1].u)), np.array((r1, r2)),
                              np.array((m1, m2)), np.array((e1, e2)), outs)
+
+
+class ReferenceExtrapolator:
+    """The reference between its samples: a first-order hold.
+
+    reference_node publishes samples (stamp, theta*, phi*) at its own rate, slower than the
+    control loop. Holding each sample until the next (zero-order hold) gives the PIDs a
+    staircase: every step of a ramp kicks the duty. ``at(t)`` instead continues the slope
+    of the last two samples for at most ``max_horizon_s`` after the last one (exact on the
+    paper's trapezoids except within one sample period of a corner), then holds.
+
+    A slope steeper than ``max_rate_rad_s`` on either axis is taken as a step (a step
+    profile, a profile restarted from t = 0): that sample is held, never extended. An
+    extended value outside ``limits`` is not used either: the last sample is returned and
+    ``held_outside_limits`` counts it. Either way the answer is a reference the node has
+    validated or a point on the segment it came from; nothing is clipped.
+    """
+
+    def __init__(self, limits, max_horizon_s: float, max_rate_rad_s: float):
+        (self._th_lo, self._th_hi), (self._ph_lo, self._ph_hi) = limits
+        self.max_horizon_s = float(max_horizon_s)
+        self.max_rate_rad_s = float(max_rate_rad_s)
+        self.held_outside_limits = 0
+        self.reset()
+
+    def reset(self):
+        self._last: tuple[float, float, float] | None = None  # (stamp, theta, phi)
+        self._rate = (0.0, 0.0)
+
+    @property
+    def last_sample(self) -> tuple[float, float] | None:
+        return None if self._last is None else self._last[1:]
+
+    def add(self, stamp: float, theta: float, phi: float) -> None:
+        """A validated reference sample stamped ``stamp`` [s]."""
+        last, rate = self._last, (0.0, 0.0)
+        if last is not None:
+            gap = stamp - last[0]
+            if 0.0 < gap <= self.max_horizon_s:  # consecutive samples, not a pause
+                rate = ((theta - last[1]) / gap, (phi - last[2]) / gap)
+                if abs(rate[0]) > self.max_rate_rad_s or abs(rate[1]) > self.max_rate_rad_s:
+                    rate = (0.0, 0.0)
+        self._last, self._rate = (stamp, theta, phi), rate
+
+    def at(self, t: float) -> tuple[float, float]:
+        """The reference at time ``t`` [s] (a measurement's stamp); needs one sample first."""
+        stamp, theta, phi = self._last
+        ahead = min(max(t - stamp, 0.0), self.max_horizon_s)
+        if ahead == 0.0 or self._rate == (0.0, 0.0):
+            return theta, phi
+        th, ph = theta + self._rate[0] * ahead, phi + self._rate[1] * ahead
+        if not (self._th_lo <= th <= self._th_hi and self._ph_lo <= ph <= self._ph_hi):
+            self.held_outside_limits += 1
+            return theta, phi
+        return th, ph

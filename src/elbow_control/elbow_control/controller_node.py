@@ -21,7 +21,7 @@ from elbow_msgs.msg import ControllerState, DutyCycles, ElbowAngles, Topics
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from elbow_control.control_law import ElbowController
+from elbow_control.control_law import ElbowController, ReferenceExtrapolator
 from elbow_control.pid import PidGains
 from elbow_fk import kinematics
 from elbow_fk.parameter_files import load_ros_parameters
@@ -56,6 +56,13 @@ def controller_params() -> list[Param]:
               'are closed [s]', (0.002, 5.0)),
         Param('reference_timeout_s', 0.5, 'with no valid reference for this long, valves are '
               'closed [s]', (0.01, 60.0)),
+        Param('reference_extrapolation_s', float(d['reference_extrapolation_s']), 'between reference samples the reference '
+              'continues along the slope of the last two for at most this long (first-order '
+              'hold: a 100 Hz reference then drives the 1 kHz loop without 10 ms steps); '
+              '0 = hold each sample [s]', (0.0, 1.0)),
+        Param('reference_max_rate_rad_s', float(d['reference_max_rate_rad_s']), 'a reference slope steeper than this on either '
+              'axis is a step (step profile, restarted profile): it is held, not continued '
+              '[rad/s]', (0.01, 100.0)),
         Param('nominal_period_s', 0.001, 'period assumed for the first cycle after a (re)start [s]',
               (0.0001, 0.1)),
         Param('state_every_n', 1, 'publish controller_state every n-th cycle', (1, 1000)),
@@ -75,7 +82,10 @@ class ControllerNode(Node):
         self.law = ElbowController(self.geometry, self._gains())
         self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s'])
         self._ref_stamps = StampGuard(p['reference_timeout_s'], p['max_stamp_lead_s'])
-        self.reference: tuple[float, float] | None = None
+        self.reference: tuple[float, float] | None = None  # last valid sample
+        self._extrapolator = ReferenceExtrapolator(
+            (self.geometry.theta_limits, self.geometry.phi_limits),
+            p['reference_extrapolation_s'], p['reference_max_rate_rad_s'])
         self._last_reference = -math.inf
         self._last_measurement = -math.inf
         self._previous_stamp: float | None = None
@@ -104,7 +114,9 @@ class ControllerNode(Node):
         # from the moment DDS matches it until this notices (0.1 s let ~50-60 ms through)
         self.create_timer(0.02, self._check_reference_sources)
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
-        self.diagnostics.values.update(mode=lambda: MODE_NAMES[self.mode])
+        self.diagnostics.values.update(
+            mode=lambda: MODE_NAMES[self.mode],
+            reference_held_outside_limits=lambda: self._extrapolator.held_outside_limits)
         self.diagnostics.set(WARN, 'waiting for reference and measurement')
 
     # -- parameters ---------------------------------------------------------
@@ -119,6 +131,11 @@ class ControllerNode(Node):
                         tracking_time_constant=self._param('tracking_time_constant_s'))
 
     def _on_parameters_set(self, params):
+        for p in params:
+            if p.name == 'reference_extrapolation_s':
+                self._extrapolator.max_horizon_s = p.value
+            elif p.name == 'reference_max_rate_rad_s':
+                self._extrapolator.max_rate_rad_s = p.value
         if any(p.name in GAIN_PARAMS for p in params):
             gains = self._gains()
             self.law.set_gains(gains)  # bumpless in ki: the integral is rescaled
@@ -129,7 +146,8 @@ class ControllerNode(Node):
         return self._now_ns() * 1e-9
 
     def _on_reference(self, msg: ElbowAngles):
-        reason = self._ref_stamps.check(stamp_seconds(msg.header.stamp), self._now())
+        stamp = stamp_seconds(msg.header.stamp)
+        reason = self._ref_stamps.check(stamp, self._now())
         if reason is None and not (math.isfinite(msg.theta) and math.isfinite(msg.phi)):
             reason = 'non_finite_reference'
         if reason is None and not self.geometry.in_workspace(msg.theta, msg.phi):
@@ -138,6 +156,7 @@ class ControllerNode(Node):
             self.diagnostics.reject(reason, f'reference theta={msg.theta!r} phi={msg.phi!r} rad')
             return
         self.reference = (msg.theta, msg.phi)
+        self._extrapolator.add(stamp, msg.theta, msg.phi)
         self._last_reference = monotonic()
 
     def _on_measurement(self, msg: ElbowAngles):
@@ -169,7 +188,8 @@ class ControllerNode(Node):
             self._set_mode(ControllerState.MODE_RUNNING, OK, 'tracking the reference')
         dt = params['nominal_period_s'] if self._previous_stamp is None else stamp - self._previous_stamp
         self._previous_stamp = stamp
-        out = self.law.update(self.reference, (msg.theta, msg.phi), dt)
+        reference = self._extrapolator.at(stamp)
+        out = self.law.update(reference, (msg.theta, msg.phi), dt)
         duty = self._duty
         duty.header = msg.header
         duty.f1, duty.f2 = out.duty
@@ -180,7 +200,7 @@ class ControllerNode(Node):
             state = self._state
             state.header = msg.header
             state.mode = self.mode
-            state.reference_theta, state.reference_phi = self.reference
+            state.reference_theta, state.reference_phi = reference
             state.measured_theta, state.measured_phi = msg.theta, msg.phi
             state.reference_length[:] = out.reference_length
             state.measured_length[:] = out.measured_length

@@ -96,13 +96,19 @@ def config_file(package: str, filename: str) -> str:
     return path
 
 
+REALTIME_FILE = 'realtime.yaml'  # elbow_control's real-time scheduling layer
+
+
 def elbow_graph(use_sim: bool = True, profile: str = 'trapezoid',
-                extra_parameters: dict[str, dict] | None = None) -> list[NodeSpec]:
+                extra_parameters: dict[str, dict] | None = None,
+                realtime: bool = False) -> list[NodeSpec]:
     """The node specs of the elbow loop, in start order.
 
     ``use_sim=False`` leaves ``plant_sim_node`` out so a hardware driver (started
     separately) can publish ``piston_lengths`` and take ``duty_cycles``.
     ``profile`` sets reference_node's ``profile`` parameter.
+    ``realtime`` adds elbow_control's realtime.yaml after each node's own file
+    (SCHED_FIFO priorities, CPU affinities, CPU wake-up latency; the file says why).
     ``extra_parameters`` maps node name -> {parameter: value}, applied last; naming a
     node that is not in this graph is a ValueError.
     """
@@ -111,8 +117,11 @@ def elbow_graph(use_sim: bool = True, profile: str = 'trapezoid',
         if role == PLANT and not use_sim:
             continue
         params = {'profile': profile} if role == REFERENCE else {}
+        files = (config_file(package, filename),)
+        if realtime:
+            files += (config_file('elbow_control', REALTIME_FILE),)
         specs.append(NodeSpec(name=name, package=package, executable=executable,
-                              params_files=(config_file(package, filename),), parameters=params,
+                              params_files=files, parameters=params,
                               role=role, publishes=pubs, subscribes=subs))
     extra = dict(extra_parameters or {})
     unknown = sorted(set(extra) - {s.name for s in specs})

@@ -44,6 +44,8 @@ def parse_args(argv=None):
                     help='reliability of the sensor and command topics')
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                     help='override a node parameter, e.g. controller_node.kp=150')
+    ap.add_argument('--realtime', action='store_true',
+                    help='add config/realtime.yaml to every node (SCHED_FIFO, pinned CPUs; needs root)')
     ap.add_argument('--no-record', action='store_true', help='skip the MCAP recording')
     ap.add_argument('--quiet', action='store_true', help="don't stream the nodes' logs")
     return ap.parse_args(argv)
@@ -81,7 +83,7 @@ def run(args) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     extra = overrides(args)
     extra.setdefault('reference_node', {})['start'] = 'on_request'
-    specs = graph_mod.elbow_graph(profile=args.profile, extra_parameters=extra)
+    specs = graph_mod.elbow_graph(profile=args.profile, extra_parameters=extra, realtime=args.realtime)
     reference_spec = next(s for s in specs if s.role == graph_mod.REFERENCE)
     loop_specs = [s for s in specs if s is not reference_spec]
     from elbow_fk.parameter_files import load_ros_parameters

@@ -48,7 +48,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from elbow_control import references
-from elbow_control.control_law import ElbowController
+from elbow_control.control_law import ElbowController, ReferenceExtrapolator
 from elbow_control.metrics import AXES, plot_tracking, tracking_metrics
 from elbow_control.pid import PidGains
 from elbow_fk import kinematics
@@ -189,7 +189,8 @@ class OfflineResult:
 def run_offline(profile=None, duration: float | None = None, control_period: float = 0.001,
                 plant_params=None, gains=None, refinement_steps: int = 0, seed: int = 42,
                 latency_cycles: int = 0, fk: str = 'onnx', *, geometry=None, model_path=None,
-                reference_rate_hz: float | None = None) -> OfflineResult:
+                reference_rate_hz: float | None = None,
+                reference_extrapolation_s: float | None = None) -> OfflineResult:
     """Run the closed loop offline (see the module docstring for the cycle).
 
     profile: a ``references.Profile``, a kind name ('trapezoid', 'step', ...; parameters
@@ -201,8 +202,11 @@ def run_offline(profile=None, duration: float | None = None, control_period: flo
     seed: sensor-noise seed (plant_sim_node's random_seed is 42).
     latency_cycles: extra control periods between computing a duty and applying it.
     fk: 'onnx' (the shipped network, as fk_node) or 'exact' (Newton forward kinematics).
-    reference_rate_hz: None = the reference evaluated at every cycle; a rate holds it
-      between samples, as reference_node publishing at that rate would.
+    reference_rate_hz: None = the reference evaluated at every cycle; a rate samples it at
+      that rate, as reference_node publishing at that rate would, and controller_node's
+      first-order hold (``ReferenceExtrapolator``) fills in between.
+    reference_extrapolation_s: that hold's horizon (controller.yaml's
+      reference_extrapolation_s when None; 0 = hold each sample).
     """
     if fk not in FK_MODES:
         raise ValueError(f'fk must be one of {FK_MODES}; got {fk!r}')
@@ -233,9 +237,19 @@ def run_offline(profile=None, duration: float | None = None, control_period: flo
     t = np.arange(n) * control_period
     if reference_rate_hz:
         ref_times = np.floor(t * reference_rate_hz + 1e-9) / reference_rate_hz
+        samples = profile.sample(ref_times)
+        ctl = load_ros_parameters(CONTROLLER_FILE, 'controller_node')
+        hold = ReferenceExtrapolator(
+            (geom.theta_limits, geom.phi_limits),
+            ctl['reference_extrapolation_s'] if reference_extrapolation_s is None
+            else reference_extrapolation_s, ctl['reference_max_rate_rad_s'])
+        reference = np.empty((n, 2))
+        for k in range(n):
+            if k == 0 or ref_times[k] != ref_times[k - 1]:
+                hold.add(ref_times[k], *samples[k])
+            reference[k] = hold.at(t[k])
     else:
-        ref_times = t
-    reference = profile.sample(ref_times)
+        reference = profile.sample(t)
     measured = np.full((n, 2), np.nan)
     true_pose = np.empty((n, 2))
     lengths = np.empty((n, 2))

@@ -63,8 +63,9 @@ class ReferenceNode(Node):
         super().__init__(self.node_name)
         self._profile_keys = [p.name for p in _profile_params()]
         p = declare_parameters(self, common_params() + _profile_params() + [
-            Param('publish_rate_hz', 1000.0, 'reference publishing rate [Hz]', (1.0, 2000.0),
-                  read_only=True),
+            Param('publish_rate_hz', 100.0, 'reference publishing rate [Hz]; controller_node '
+                  'continues the slope between samples (its reference_extrapolation_s)',
+                  (1.0, 2000.0), read_only=True),
             Param('start', 'on_subscriber', 'when the profile clock starts: on_subscriber (when '
                   'the first subscriber appears), immediately, or on_request (the ~/start '
                   'service); until then the t = 0 value is published',
@@ -121,17 +122,19 @@ class ReferenceNode(Node):
         self.diagnostics.set(OK, f'{self.get_parameter("profile").value} profile started')
         return response
 
-    def _elapsed(self) -> float:
+    def _elapsed(self, now_ns: int | None = None) -> float:
         if self._t0_ns is None:
             return 0.0
-        return (self.get_clock().now().nanoseconds - self._t0_ns) * 1e-9
+        now_ns = self.get_clock().now().nanoseconds if now_ns is None else now_ns
+        return (now_ns - self._t0_ns) * 1e-9
 
     def _publish(self):
         now = self.get_clock().now()
         if self._t0_ns is None and (self._start == 'immediately' or (
                 self._start == 'on_subscriber' and self._pub.get_subscription_count() > 0)):
             self._t0_ns = now.nanoseconds
-        theta, phi = self.profile(self._elapsed())
+        # the value at the stamp it carries: the controller extrapolates along the stamps
+        theta, phi = self.profile(self._elapsed(now.nanoseconds))
         msg = ElbowAngles(theta=float(theta), phi=float(phi))
         msg.header.stamp = now.to_msg()
         self._pub.publish(msg)

@@ -4,6 +4,7 @@ the hydraulic plant simulator.
     ros2 launch elbow_control elbow.launch.py
     ros2 launch elbow_control elbow.launch.py use_sim:=false      # a hardware driver takes the plant's place
     ros2 launch elbow_control elbow.launch.py profile:=sine run_time:=30
+    ros2 launch elbow_control elbow.launch.py realtime:=true     # SCHED_FIFO, pinned CPUs (config/realtime.yaml)
 
 The nodes, executables and parameter files come from ``elbow_control.graph`` (the
 same description ``elbow launch`` uses on the pip-installed stack). The graph is built
@@ -42,7 +43,8 @@ def _launch_setup(context, *args, **kwargs):
     from elbow_control.graph import elbow_graph
 
     specs = elbow_graph(use_sim=_flag(context, 'use_sim'),
-                        profile=LaunchConfiguration('profile').perform(context))
+                        profile=LaunchConfiguration('profile').perform(context),
+                        realtime=_flag(context, 'realtime'))
     actions = [
         Node(package=spec.package, executable=spec.executable, name=spec.name,
              parameters=[*spec.params_files, *([dict(spec.parameters)] if spec.parameters else [])],
@@ -66,6 +68,10 @@ def generate_launch_description():
         DeclareLaunchArgument('profile', default_value='trapezoid',
                               description='reference profile of reference_node: trapezoid, step, '
                                           'sine, csv or constant (elbow_control.references)'),
+        DeclareLaunchArgument('realtime', default_value='false', choices=['true', 'false'],
+                              description='add config/realtime.yaml to every node: SCHED_FIFO '
+                                          'priorities, CPU affinities, CPU wake-up latency 0 '
+                                          '(needs CAP_SYS_NICE / root; docs/performance.md)'),
         DeclareLaunchArgument('run_time', default_value='0',
                               description='seconds to run before shutting down; 0 = until Ctrl-C'),
         OpaqueFunction(function=_launch_setup),

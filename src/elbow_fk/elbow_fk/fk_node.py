@@ -63,13 +63,15 @@ class FkNode(Node):
         self._now_ns = clock_ns(self)
         self._input = np.zeros(2)  # one pose, shape (2,): the network's bound-buffer path
         self._out = ElbowAngles()  # reused: publish() serialises it at once
-        self._processing = LatencyWindow()
+        self._processing = LatencyWindow()  # callback entry -> publish() returned
+        self._compute = LatencyWindow()  # callback entry -> publish() called (our own work)
 
         qos = stream_qos(p['qos_reliability'])
         self._pub = self.create_publisher(ElbowAngles, Topics.MEASURED_ANGLES, qos)
         self.create_subscription(PistonLengths, Topics.PISTON_LENGTHS, self._on_lengths, qos)
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
         self.diagnostics.values.update(model=model_path.name, processing=self._processing.summary,
+                                       compute=self._compute.summary,
                                        refinement_steps=lambda: self._param('refinement_steps'))
         self.diagnostics.set(OK, f'running {model_path.name} for {self.geometry.source}')
 
@@ -103,8 +105,10 @@ class FkNode(Node):
         out = self._out
         out.header = msg.header
         out.theta, out.phi = theta, phi
+        computed = time.perf_counter()
         self._pub.publish(out)
         self._processing.add(time.perf_counter() - started)
+        self._compute.add(computed - started)
         if self.diagnostics.level != OK:
             self.diagnostics.set(OK, 'receiving valid piston lengths')
 

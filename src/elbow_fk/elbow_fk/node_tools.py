@@ -7,10 +7,12 @@ It lives in elbow_fk because every other elbow package already depends on it
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import signal
 import sys
+import threading
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
@@ -112,6 +114,9 @@ def declare_parameters(node: Node, params: Iterable[Param]) -> dict:
         if p.range is not None and type(p.default) is float and not math.isfinite(values[p.name]):
             raise ParameterValueError(p.name, f'{values[p.name]!r}: must be finite')
 
+    if 'realtime_priority' in values:  # common_params: refuse before the node does anything
+        check_scheduling(values)
+
     def check_choices(changes):
         for change in changes:
             allowed = choices.get(change.name)
@@ -141,7 +146,105 @@ def common_params() -> list[Param]:
               (0.001, 10.0)),
         Param('max_stamp_lead_s', 0.01, 'samples stamped further in the future than this are '
               'rejected [s]', (0.0, 1.0)),
+        Param('realtime_priority', 0, 'SCHED_FIFO priority of every thread of the node (its '
+              'callbacks and Fast DDS\'s): 1-98 on a machine that runs the loop on dedicated '
+              'cores, 0 = the normal time-sharing scheduler. Needs CAP_SYS_NICE or an rtprio '
+              'limit; the node refuses to start without it', (0, 98), read_only=True),
+        Param('cpu_dma_latency_us', -1, 'while the node runs, ask Linux (PM QoS, '
+              '/dev/cpu_dma_latency) to keep every CPU in idle states that wake within this '
+              'many microseconds: 0 = poll, no sleep state (a 1 kHz callback then runs ~4x faster '
+              'on a KVM guest: caches stay warm); -1 = no request. System-wide, costs idle '
+              'power; needs write access to the device', (-1, 100000), read_only=True),
+        Param('cpu_affinity', '', 'CPUs every thread of the node may run on, as taskset -c '
+              'takes them (e.g. "1" or "0,2-3"); empty = all. A loop node alone on a core '
+              'keeps its caches warm', read_only=True),
     ]
+
+
+def parse_cpu_list(text: str) -> set[int]:
+    """'0,2-3' -> {0, 2, 3}; '' -> set(). ConfigError on anything else."""
+    cpus: set[int] = set()
+    for part in filter(None, (p.strip() for p in text.split(','))):
+        lo, sep, hi = part.partition('-')
+        try:
+            first, last = int(lo), int(hi) if sep else int(lo)
+        except ValueError:
+            raise ConfigError(f'cpu_affinity {text!r}: {part!r} is not a CPU number or range') from None
+        if first < 0 or last < first:
+            raise ConfigError(f'cpu_affinity {text!r}: {part!r} is not a CPU number or range')
+        cpus.update(range(first, last + 1))
+    return cpus
+
+
+def check_scheduling(values: dict) -> None:
+    """Refuse (ConfigError) scheduling parameters the OS will not grant, at declaration,
+    so the node never starts half-configured; ``run`` applies them to every thread."""
+    cpus = parse_cpu_list(values['cpu_affinity'])
+    allowed = os.sched_getaffinity(0)
+    if not cpus <= allowed:
+        raise ConfigError(f'cpu_affinity {values["cpu_affinity"]!r}: CPU(s) {sorted(cpus - allowed)} '
+                          f'not available (this process may use {sorted(allowed)})')
+    if values['realtime_priority']:
+        set_realtime_priority(values['realtime_priority'], threads=[threading.get_native_id()])
+    if values['cpu_dma_latency_us'] >= 0 and not os.access(CPU_DMA_LATENCY, os.W_OK):
+        raise ConfigError(f'cpu_dma_latency_us {values["cpu_dma_latency_us"]}: cannot hold a request '
+                          f'on {CPU_DMA_LATENCY}: ' + ('not writable by this user'
+                                                      if CPU_DMA_LATENCY.exists() else 'no such device'))
+
+
+def set_cpu_affinity(text: str) -> None:
+    """Restrict every thread of this process to the CPUs of ``text`` (taskset -c syntax;
+    empty: leave it). Threads created later inherit it. ConfigError if a CPU is not ours."""
+    cpus = parse_cpu_list(text)
+    if not cpus:
+        return
+    allowed = os.sched_getaffinity(0)
+    if not cpus <= allowed:
+        raise ConfigError(f'cpu_affinity {text!r}: CPU(s) {sorted(cpus - allowed)} not available '
+                          f'(this process may use {sorted(allowed)})')
+    for tid in sorted(int(t) for t in os.listdir('/proc/self/task')):
+        try:
+            os.sched_setaffinity(tid, cpus)
+        except ProcessLookupError:
+            pass
+
+
+CPU_DMA_LATENCY = Path('/dev/cpu_dma_latency')
+
+
+def request_cpu_wakeup_latency(microseconds: int):
+    """Hold a PM QoS request for CPU wake-up latency <= ``microseconds`` (-1: none). The
+    request lasts while the returned file stays open (the kernel's rule), so keep it for
+    the node's lifetime. Raises ConfigError if the device is missing or not writable."""
+    if microseconds < 0:
+        return None
+    try:
+        handle = open(CPU_DMA_LATENCY, 'wb', buffering=0)
+        handle.write(int(microseconds).to_bytes(4, sys.byteorder, signed=True))
+    except OSError as exc:
+        raise ConfigError(f'cpu_dma_latency_us {microseconds}: cannot hold a request on '
+                          f'{CPU_DMA_LATENCY}: {exc.strerror or exc}') from None
+    return handle
+
+
+def set_realtime_priority(priority: int, threads: Iterable[int] | None = None) -> None:
+    """Put every thread of this process (or ``threads``) under SCHED_FIFO at ``priority``
+    (0: leave the scheduler alone). Threads created later inherit it from their creator
+    (Linux), so call this once the node and its executor exist. ConfigError if refused."""
+    if priority == 0:
+        return
+    param = os.sched_param(priority)
+    if threads is None:
+        threads = sorted(int(t) for t in os.listdir('/proc/self/task'))
+    try:
+        for tid in threads:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+            except ProcessLookupError:  # a thread that ended meanwhile
+                pass
+    except PermissionError:
+        raise ConfigError(f'realtime_priority {priority}: SCHED_FIFO refused by the OS (needs '
+                          'CAP_SYS_NICE or an rtprio limit, e.g. in /etc/security/limits.conf)') from None
 
 
 def stream_qos(reliability: str) -> QoSProfile:
@@ -223,9 +326,19 @@ class LatencyWindow:
         data = self._buf[:min(self._n, len(self._buf))]
         if not len(data):
             return {}
-        return {'median_ms': float(np.median(data) * 1e3),
-                'p99_ms': float(np.percentile(data, 99) * 1e3),
-                'max_ms': float(data.max() * 1e3), 'samples': int(self._n)}
+        # np.median + np.percentile's linear rule from one partial sort: it runs in the
+        # 1 kHz thread (at the diagnostics rate), three times cheaper than the two calls
+        n = len(data)
+        ranks = [(n - 1) * q for q in (0.5, 0.99)]
+        kth = sorted({int(math.floor(r)) for r in ranks} | {int(math.ceil(r)) for r in ranks} | {n - 1})
+        part = np.partition(data, kth)
+
+        def quantile(r):
+            lo, hi = int(math.floor(r)), int(math.ceil(r))
+            return part[lo] + (part[hi] - part[lo]) * (r - lo)
+        return {'median_ms': float(quantile(ranks[0]) * 1e3),
+                'p99_ms': float(quantile(ranks[1]) * 1e3),
+                'max_ms': float(part[n - 1] * 1e3), 'samples': int(self._n)}
 
 
 class Diagnostics:
@@ -395,8 +508,21 @@ def run(node_factory: Callable[[], Node], argv=None) -> int:
         executor = (SingleThreadedExecutor() if node.get_parameter('executor').value == 'single_threaded'
                     else _events_executor())
         executor.add_node(node)
+        # Everything built so far lives as long as the node: out of the collector's way, so
+        # a full collection in a 1 kHz callback walks only what the loop itself allocates.
+        gc.collect()
+        gc.freeze()
+        try:
+            set_cpu_affinity(node.get_parameter('cpu_affinity').value)
+            set_realtime_priority(node.get_parameter('realtime_priority').value)
+            wakeup_request = request_cpu_wakeup_latency(node.get_parameter('cpu_dma_latency_us').value)
+        except ConfigError as exc:
+            print(f'{name}: error: {exc}', file=sys.stderr)
+            return 2
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
+        if wakeup_request is not None:
+            wakeup_request.close()
         return 0
     finally:
         if node is not None:

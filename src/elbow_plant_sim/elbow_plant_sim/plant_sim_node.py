@@ -100,6 +100,7 @@ class PlantSimNode(Node):
         self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s'])
         self.latency = LatencyWindow()
         self._ticks = self._late = 0
+        self._commands = self._late_commands = 0  # valid commands; of them, later than one period
         self._last_tick: float | None = None
         self._valves_reason = 'waiting for the first valid command'
 
@@ -118,7 +119,8 @@ class PlantSimNode(Node):
         self.diagnostics.values.update(
             valves=lambda: 'open' if self.command != (0.0, 0.0) else f'closed ({self._valves_reason})',
             latency=self.latency.summary, cycles=lambda: self._ticks,
-            late_cycles=lambda: self._late, command_sources=lambda: self._sources,
+            late_cycles=lambda: self._late, commands=lambda: self._commands,
+            late_commands=lambda: self._late_commands, command_sources=lambda: self._sources,
             at_end_stop=lambda: self.plant.at_end_stop.tolist())
         self.diagnostics.set(WARN, 'valves closed: waiting for the first valid command')
 
@@ -152,6 +154,9 @@ class PlantSimNode(Node):
             self.diagnostics.reject(reason, f'f1={msg.f1!r} f2={msg.f2!r}')
             return self._close_valves(f'rejected command ({reason.replace("_", " ")})')
         self.latency.add(now - stamp)
+        self._commands += 1
+        if now - stamp > self._period:  # the next sample went out on the previous duty
+            self._late_commands += 1
         self._last_command = time.monotonic()
         self._timed_out = False
         if self._latched_estop or self._conflict > 1:

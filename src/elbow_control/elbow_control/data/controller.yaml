@@ -25,4 +25,6 @@ controller_node:
     tracking_time_constant_s: 0.01   # [s] back-calculation Tt (0 = sqrt(kd/ki), kp/ki if kd = 0); tuned: 0.01 = Ti/5 (automatic 0.05 s overshoots a 30 deg step by 1.1 deg, 0.01 s by 0.014 deg)
     measurement_timeout_s: 0.05      # [s] no measured angles for this long: valves closed
     reference_timeout_s: 0.5         # [s] no reference for this long: valves closed
+    reference_extrapolation_s: 0.02  # [s] first-order hold between reference samples (2 periods of the 100 Hz reference); 0 = hold each sample
+    reference_max_rate_rad_s: 3.0    # [rad/s] steeper than this = a step: held, not continued (the trapezoids ramp at 0.47-0.70 rad/s)
     geometry_file: ''                # '' = the geometry.yaml shipped with elbow_fk

@@ -5,7 +5,7 @@
 reference_node:
   ros__parameters:
     profile: 'trapezoid'            # trapezoid | step | sine | csv | constant
-    publish_rate_hz: 1000.0          # the control rate: at 100 Hz each 10 ms step of a ramp kicked the duty by ~0.3 (RMS error 2x)
+    publish_rate_hz: 100.0           # controller_node's first-order hold fills the 1 kHz cycles in between: offline, 100 Hz tracks as 1 kHz does (RMS 0.042/0.061 vs 0.037/0.052 deg; holding each sample instead: 0.135/0.203) at a tenth of the messages
 
     # trapezoid (paper Fig. 12): simultaneous on both axes; theta 0 -> 40 deg,
     # phi 10 -> 70 deg; 1 s rest, 1.5 s ramps, 3 s plateau, 3 s rest (10 s in all)
