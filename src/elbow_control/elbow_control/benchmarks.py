@@ -14,9 +14,9 @@ Per graph configuration, measured over the window [warm-up end, warm-up end + du
 
   sensor rate        plant_sim_node diagnostics: cycles / wall time
   late/missed        control cycles late or missed, counted where the loop closes
-                     (plant_sim_node diagnostics): late sensor ticks (timer period > 1.5
-                     nominal, also shown alone: plant late) + samples whose command did not
-                     arrive within one period (late_commands, or never: cycles - commands)
+                     (plant_sim_node diagnostics missed_cycles), each once: its sensor tick
+                     was late (timer period > 1.5 nominal; also shown alone: plant late), or
+                     no valid command answering its sample arrived before the next tick
   seen outside       the same from outside: gaps in the header stamps of /controller_state
                      (one per control cycle, stamp = the sensor sample's) at the benchmark's
                      own subscriber; a gap of g periods (> 1.5) counts g - 1. It also counts
@@ -57,7 +57,8 @@ from datetime import datetime
 
 EXECUTORS = ('events', 'single_threaded')
 RELIABILITIES = ('best_effort', 'reliable')
-DEFAULT_CONFIGS = tuple(f'{e}/{q}' for q in RELIABILITIES for e in EXECUTORS)
+# the four executor x QoS pairs, then the default pair again with config/realtime.yaml
+DEFAULT_CONFIGS = tuple(f'{e}/{q}' for q in RELIABILITIES for e in EXECUTORS) + ('events/best_effort@rt',)
 LOOP_TOPICS = ('/piston_lengths', '/elbow_angles', '/duty_cycles')
 HOPS = 3  # plant -> fk -> controller -> plant
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -123,6 +124,17 @@ def _realtime_pingpong_parameters(role: str) -> list[str]:
     return [arg for key in ('realtime_priority', 'cpu_affinity', 'cpu_dma_latency_us')
             for arg in ('-p', f"{key}:={params[key]!r}" if isinstance(params[key], str)
                         else f'{key}:={params[key]}')]
+
+
+def realtime_refused() -> str | None:
+    """Why realtime.yaml cannot be applied here (None: it can), from a probe process."""
+    probe = ('import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1)); '
+             'open("/dev/cpu_dma_latency", "wb").close()')
+    proc = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True)
+    if proc.returncode == 0:
+        return None
+    return ('config/realtime.yaml needs SCHED_FIFO and /dev/cpu_dma_latency (root or '
+            'CAP_SYS_NICE): ' + (proc.stderr.strip().splitlines() or ['refused'])[-1])
 
 
 # ------------------------------------------------------------------------------ observer
@@ -262,6 +274,22 @@ def control_cycle_stats(stamps_ns: list[int], arrivals_ns: list[int], period_s: 
             'sensor_to_state_p99_ms': float(np.percentile(observed, 99))}
 
 
+def loop_cycle_stats(first: dict, last: dict) -> dict:
+    """Late or missed control cycles where the loop closes, between two plant diagnostics
+    reports: ``missed_cycles`` counts each cycle once whose sensor tick was late (> 1.5
+    periods) or whose sample no valid command answered before the next tick. Its parts,
+    which can overlap: late ticks, commands later than one period, samples never answered."""
+    delta = {k: int(last[k]) - int(first[k])
+             for k in ('cycles', 'late_cycles', 'commands', 'late_commands', 'missed_cycles')}
+    cycles = max(1, delta['cycles'])
+    no_command = max(0, delta['cycles'] - delta['commands'])
+    return {'loop_late_or_missed': delta['missed_cycles'],
+            'loop_late_or_missed_fraction': delta['missed_cycles'] / cycles,
+            'late_tick_fraction': delta['late_cycles'] / cycles,
+            'late_command_fraction': delta['late_commands'] / cycles,
+            'no_command_fraction': no_command / cycles}
+
+
 def variant_env(args, variant: str) -> dict | None:
     """The environment of a config's processes: ours plus the variant's KEY=VALUE pairs
     (``--variant NAME:KEY=VALUE,...``; ``PYTHONPATH`` is prepended, not replaced)."""
@@ -354,12 +382,8 @@ def run_graph_config(obs: Observer, executor: str, reliability: str, args, log,
         result['plant_late_fraction'] = (int(last['late_cycles']) - int(first['late_cycles'])) / max(1, cycles)
         commands = int(last.get('latency_samples', 0)) - int(first.get('latency_samples', 0))
         result['commands_per_sample'] = commands / max(1, cycles)
-        if 'commands' in last and 'commands' in first:
-            delta = {k: int(last[k]) - int(first[k]) for k in ('late_cycles', 'commands', 'late_commands')}
-            in_time = delta['commands'] - delta['late_commands']
-            result['loop_late_or_missed'] = delta['late_cycles'] + max(0, cycles - in_time)
-            result['loop_late_or_missed_fraction'] = result['loop_late_or_missed'] / max(1, cycles)
-            result['late_command_fraction'] = delta['late_commands'] / max(1, cycles)
+        if 'missed_cycles' in last and 'missed_cycles' in first:
+            result.update(loop_cycle_stats(first, last))
     start_lat = int((plant_before[-1][1] if plant_before else {}).get('latency_samples', 0))
     start_fk = int((fk_before[-1][1] if fk_before else {}).get('processing_samples', 0))
     result['latency'] = windowed(plant, 'latency', start_lat)
@@ -670,7 +694,8 @@ def parse_args(argv=None):
     ap.add_argument('--warmup', type=float, default=3.0, metavar='S',
                     help='seconds of running loop before measuring (default 3)')
     ap.add_argument('--configs', default=','.join(DEFAULT_CONFIGS),
-                    help='comma-separated EXECUTOR/RELIABILITY list (default: all four)')
+                    help='comma-separated EXECUTOR/RELIABILITY[@VARIANT] list (default: all four, '
+                         'then events/best_effort@rt: config/realtime.yaml, which needs root)')
     ap.add_argument('--repeats', type=int, default=1, help='interleaved rounds over the configs (median)')
     ap.add_argument('--pingpong-duration', type=float, default=10.0, metavar='S',
                     help='seconds of ping-pong per configuration (0 = skip)')
@@ -749,6 +774,11 @@ def main(argv=None) -> int:
             order = args.config_list if round_ % 2 == 0 else list(reversed(args.config_list))
             for executor, reliability, variant in order:
                 key = config_name(executor, reliability, variant)
+                refused = realtime_refused() if is_realtime(variant) else None
+                if refused:
+                    log(f'  {key}: skipped: {refused}')
+                    report.setdefault('skipped', {})[key] = refused
+                    continue
                 try:
                     if args.pingpong_duration > 0:
                         pingpong = run_pingpong(executor, reliability, args, log, variant)

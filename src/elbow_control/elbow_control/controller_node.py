@@ -211,6 +211,7 @@ class ControllerNode(Node):
             u[0], u[1] = out.duty
             state.saturated = [bool(a.saturated), bool(b.saturated)]
             self._state_pub.publish(state)
+        self.diagnostics.end_of_cycle()
 
     def _restart(self):
         self.law.reset()

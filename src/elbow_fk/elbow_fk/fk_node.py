@@ -111,6 +111,7 @@ class FkNode(Node):
         self._compute.add(computed - started)
         if self.diagnostics.level != OK:
             self.diagnostics.set(OK, 'receiving valid piston lengths')
+        self.diagnostics.end_of_cycle()
 
     def _reject(self, reason: str, msg: PistonLengths):
         self.diagnostics.reject(reason, f'l1={msg.l1!r} m, l2={msg.l2!r} m')

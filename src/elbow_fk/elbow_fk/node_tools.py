@@ -353,7 +353,31 @@ class Diagnostics:
         self.level, self.message = OK, 'starting'
         self.rejected: Counter = Counter()
         self.values: dict[str, Callable[[], object] | object] = {}
-        node.create_timer(period_s, self.publish)
+        self._due = False
+        self._cycle_seen = -math.inf  # monotonic time of the last end_of_cycle()
+        node.create_timer(period_s, self._on_timer)
+
+    # A report costs 0.3-0.5 ms in a 1 kHz node (its values, the message, publish):
+    # sent from the timer it delays the next sample past its period (measured: most of
+    # the loop's late cycles came at the nodes' 2 Hz report times). While a loop runs,
+    # the report waits for the end of the node's cycle, the idle time before the next
+    # sample; with no cycle for LOOP_IDLE_S the timer sends it itself.
+    LOOP_IDLE_S = 0.05
+
+    def _on_timer(self):
+        if self._due or time.monotonic() - self._cycle_seen >= self.LOOP_IDLE_S:
+            self._due = False
+            self.publish()
+        else:
+            self._due = True
+
+    def end_of_cycle(self):
+        """Call at the end of a loop callback, after its output went out: a report that
+        fell due during the cycle is sent now."""
+        self._cycle_seen = time.monotonic()
+        if self._due:
+            self._due = False
+            self.publish()
 
     def set(self, level: int, message: str):
         changed = (level, message) != (self.level, self.message)

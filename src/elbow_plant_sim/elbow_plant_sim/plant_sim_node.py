@@ -101,6 +101,12 @@ class PlantSimNode(Node):
         self.latency = LatencyWindow()
         self._ticks = self._late = 0
         self._commands = self._late_commands = 0  # valid commands; of them, later than one period
+        # control cycles that did not close in time, each counted once: the sample's own tick
+        # was late, or no valid command answering it (same stamp) came before the next tick
+        self._missed_cycles = 0
+        self._open_sample: tuple[int, int] | None = None  # (sec, nanosec) of the last sample
+        self._open_sample_late = False
+        self._answered = False
         self._last_tick: float | None = None
         self._valves_reason = 'waiting for the first valid command'
 
@@ -120,6 +126,7 @@ class PlantSimNode(Node):
             valves=lambda: 'open' if self.command != (0.0, 0.0) else f'closed ({self._valves_reason})',
             latency=self.latency.summary, cycles=lambda: self._ticks,
             late_cycles=lambda: self._late, commands=lambda: self._commands,
+            missed_cycles=lambda: self._missed_cycles,
             late_commands=lambda: self._late_commands, command_sources=lambda: self._sources,
             at_end_stop=lambda: self.plant.at_end_stop.tolist())
         self.diagnostics.set(WARN, 'valves closed: waiting for the first valid command')
@@ -155,6 +162,8 @@ class PlantSimNode(Node):
             return self._close_valves(f'rejected command ({reason.replace("_", " ")})')
         self.latency.add(now - stamp)
         self._commands += 1
+        if (msg.header.stamp.sec, msg.header.stamp.nanosec) == self._open_sample:
+            self._answered = True
         if now - stamp > self._period:  # the next sample went out on the previous duty
             self._late_commands += 1
         self._last_command = time.monotonic()
@@ -165,6 +174,7 @@ class PlantSimNode(Node):
         if self.diagnostics.level != OK:
             self._valves_reason = ''
             self.diagnostics.set(OK, 'following valid commands')
+        self.diagnostics.end_of_cycle()  # the command closes the cycle: idle until the next tick
 
     def _check_command_sources(self):
         sources = other_publishers(self, Topics.DUTY_CYCLES)
@@ -184,8 +194,11 @@ class PlantSimNode(Node):
         dt = self._period if self._last_tick is None else now - self._last_tick
         self._last_tick = now
         self._ticks += 1
-        if dt > 1.5 * self._period:
+        late = dt > 1.5 * self._period
+        if late:
             self._late += 1
+        if self._open_sample is not None and (self._open_sample_late or not self._answered):
+            self._missed_cycles += 1
         silent = now - self._last_command
         if silent > self._params['command_timeout_s'] and not self._timed_out:
             self._timed_out = True
@@ -198,6 +211,8 @@ class PlantSimNode(Node):
         msg.l1, msg.l2 = float(l1), float(l2)
         set_stamp(msg.header.stamp, self._now_ns())
         self._pub.publish(msg)
+        self._open_sample = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self._open_sample_late, self._answered = late, False
         if self._truth_every_n and self._ticks % self._truth_every_n == 0:
             theta, phi = self.plant.pose
             self._truth_pub.publish(ElbowAngles(header=msg.header, theta=float(theta), phi=float(phi)))
