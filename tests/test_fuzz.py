@@ -219,3 +219,21 @@ def test_reference_profiles_stay_in_the_joint_ranges_or_are_refused(kind, data):
     assert np.all(np.isfinite(values))
     assert np.all(values[:, 0] >= tlo - eps) and np.all(values[:, 0] <= thi + eps)
     assert np.all(values[:, 1] >= plo - eps) and np.all(values[:, 1] <= phi_hi + eps)
+
+
+def test_stamp_guard_follows_run_time_parameter_changes():
+    from rclpy.parameter import Parameter
+
+    class FakeNode:  # what follow() uses of a Node
+        def add_post_set_parameters_callback(self, callback):
+            self.callback = callback
+
+    node = FakeNode()
+    guard = StampGuard(0.2, 0.01).follow(node)
+    assert guard.check(99.75, 100.0) == 'stamp_too_old'
+    node.callback([Parameter('max_stamp_age_s', value=0.5), Parameter('max_stamp_lead_s', value=0.1)])
+    assert guard.check(99.75, 100.0) is None
+    assert guard.check(100.05, 100.0) is None  # within the new 0.1 s lead
+    reference = StampGuard(0.5, 0.01).follow(node, age_key='reference_timeout_s')
+    node.callback([Parameter('reference_timeout_s', value=0.1), Parameter('max_stamp_age_s', value=9.0)])
+    assert reference.max_age_s == 0.1

@@ -365,3 +365,12 @@ def test_ik_fk_round_trip_fuzz_batch(poses):
     lengths = kin.inverse_kinematics(_GEOM, poses[:, 0], poses[:, 1])
     for solver in (kin.forward_kinematics, kin.forward_kinematics_closed_form):
         np.testing.assert_allclose(solver(_GEOM, lengths), poses, rtol=0, atol=1e-8)
+
+
+def test_single_pose_inverse_kinematics_is_the_array_one():
+    geom = Geometry.from_yaml()
+    rng = np.random.default_rng(7)
+    for theta, phi in zip(rng.uniform(-1.2, 1.2, 200), rng.uniform(0.0, 1.57, 200)):
+        single = kin.inverse_kinematics_single(geom, float(theta), float(phi))
+        assert isinstance(single, tuple) and all(isinstance(v, float) for v in single)
+        np.testing.assert_allclose(single, kin.inverse_kinematics(geom, theta, phi), rtol=0, atol=1e-15)

@@ -43,11 +43,9 @@ class ElbowController:
             pid.set_gains(gains)
 
     def update(self, reference, measured, dt: float) -> ControlOutput:
-        # Two single poses: the inverse kinematics in plain floats (kinematics' scalar form
-        # of the same Eq. 1-3), several times cheaper than numpy on a (2, 2) array.
         geom = self.geometry
-        r1, r2 = kinematics._ik_scalar(geom, float(reference[0]), float(reference[1]))
-        m1, m2 = kinematics._ik_scalar(geom, float(measured[0]), float(measured[1]))
+        r1, r2 = kinematics.inverse_kinematics_single(geom, float(reference[0]), float(reference[1]))
+        m1, m2 = kinematics.inverse_kinematics_single(geom, float(measured[0]), float(measured[1]))
         e1, e2 = m1 - r1, m2 - r2
         outs = (self.pids[0].update(-e1, dt, measurement=m1),
                 self.pids[1].update(-e2, dt, measurement=m2))

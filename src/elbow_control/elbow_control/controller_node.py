@@ -80,8 +80,9 @@ class ControllerNode(Node):
         self.geometry = kinematics.Geometry.from_yaml(p['geometry_file'] or None)
         kinematics.check_workspace(self.geometry)
         self.law = ElbowController(self.geometry, self._gains())
-        self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s'])
-        self._ref_stamps = StampGuard(p['reference_timeout_s'], p['max_stamp_lead_s'])
+        self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s']).follow(self)
+        self._ref_stamps = StampGuard(p['reference_timeout_s'], p['max_stamp_lead_s']).follow(
+            self, age_key='reference_timeout_s')
         self.reference: tuple[float, float] | None = None  # last valid sample
         self._extrapolator = ReferenceExtrapolator(
             (self.geometry.theta_limits, self.geometry.phi_limits),

@@ -58,7 +58,7 @@ class FkNode(Node):
             [float(v) for v in reach['length_min']], [float(v) for v in reach['length_max']])
         (self._th_lo, self._th_hi), (self._ph_lo, self._ph_hi) = (self.geometry.theta_limits,
                                                                   self.geometry.phi_limits)
-        self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s'])
+        self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s']).follow(self)
         self._params = ParameterCache(self, p)  # per-sample reads without get_parameter()
         self._now_ns = clock_ns(self)
         self._input = np.zeros(2)  # one pose, shape (2,): the network's bound-buffer path

@@ -171,6 +171,18 @@ def inverse_kinematics(geom: Geometry, theta, phi) -> np.ndarray:
     return _lengths_and_jacobian(geom, theta, phi, with_jacobian=False)[0]
 
 
+def inverse_kinematics_single(geom: Geometry, theta: float, phi: float) -> tuple[float, float]:
+    """``inverse_kinematics`` of one pose in plain floats: (l1, l2) [m]. The same Eq. 1-3,
+    several times cheaper than numpy on one pose (the controller needs two per 1 ms cycle)."""
+    ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi)
+    out = []
+    for (px, py, pz), (bx, by, bz) in zip(geom.platform_points.tolist(), geom.base_points.tolist()):
+        x, u = ct * px - st * py, st * px + ct * py
+        ax, ay, az = x - bx, cp * u - sp * pz - by, sp * u + cp * pz - bz
+        out.append(math.sqrt(ax * ax + ay * ay + az * az) - geom.rest_length)
+    return out[0], out[1]
+
+
 def jacobian(geom: Geometry, theta, phi) -> np.ndarray:
     """d(l1, l2)/d(theta, phi), shape (..., 2, 2): rows pistons, columns angles."""
     if isinstance(theta, float) and isinstance(phi, float):  # one pose: plain floats, same formula
@@ -556,22 +568,12 @@ def _closed_form_scalar(geom: Geometry, terms: dict, l1: float, l2: float,
         if not (th_lo - workspace_tol <= theta <= th_hi + workspace_tol
                 and ph_lo - workspace_tol <= phi <= ph_hi + workspace_tol):
             continue
-        f1, f2 = _ik_scalar(geom, theta, phi)
+        f1, f2 = inverse_kinematics_single(geom, theta, phi)
         if max(abs(f1 - l1), abs(f2 - l2)) < _RESIDUAL_ACCEPT:
             if found is not None and max(abs(found[0] - theta), abs(found[1] - phi)) > 1e-6:
                 return None
             found = (theta, phi)
     return None if found is None else np.array(found)
-
-
-def _ik_scalar(geom: Geometry, theta: float, phi: float):
-    ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi)
-    out = []
-    for (px, py, pz), (bx, by, bz) in zip(geom.platform_points.tolist(), geom.base_points.tolist()):
-        x, u = ct * px - st * py, st * px + ct * py
-        ax, ay, az = x - bx, cp * u - sp * pz - by, sp * u + cp * pz - bz
-        out.append(math.sqrt(ax * ax + ay * ay + az * az) - geom.rest_length)
-    return out
 
 
 _DEGREES = np.arange(8, 0, -1, dtype=float)

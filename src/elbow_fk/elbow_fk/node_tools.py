@@ -297,6 +297,19 @@ class StampGuard:
     def reset(self):
         self._last = -math.inf
 
+    def follow(self, node: Node, age_key: str = 'max_stamp_age_s',
+               lead_key: str = 'max_stamp_lead_s') -> 'StampGuard':
+        """Keep the limits equal to the node's parameters ``age_key`` / ``lead_key`` when
+        they are set at run time (after rclpy and the node's callbacks accepted them)."""
+        def update(params):
+            for p in params:
+                if p.name == age_key:
+                    self.max_age_s = p.value
+                elif p.name == lead_key:
+                    self.max_lead_s = p.value
+        node.add_post_set_parameters_callback(update)
+        return self
+
     def check(self, stamp_s: float, now_s: float) -> str | None:
         """None if acceptable, else the reason key."""
         if not math.isfinite(stamp_s) or stamp_s <= 0.0:

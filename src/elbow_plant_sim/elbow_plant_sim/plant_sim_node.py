@@ -97,7 +97,7 @@ class PlantSimNode(Node):
         self._latched_estop = False
         self._conflict = 0
         self._sources = 0  # nodes publishing duty_cycles, as last counted
-        self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s'])
+        self._stamps = StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s']).follow(self)
         self.latency = LatencyWindow()
         self._ticks = self._late = 0
         self._commands = self._late_commands = 0  # valid commands; of them, later than one period
