@@ -83,3 +83,58 @@ def test_table_rows_carry_loop_and_outside_counts():
     row = bm.table(report).splitlines()[2]
     assert row.startswith('| events/best_effort@rt | 998.0 | 0.400 (0.600) | 0.100 | 0.400 / 0.700 | 70.0 / 200.0 (50.0 / 100.0) |')
     assert math.isclose(float(row.split('|')[-2]), 0.5)
+
+
+def test_the_plant_counts_each_late_or_unanswered_cycle_once(ros_node):
+    """plant_sim_node's missed_cycles, which the late/missed column reads: a cycle counts
+    once if its tick was late or no command with its sample's stamp came before the next."""
+    import time
+
+    from elbow_msgs.msg import DutyCycles
+    from elbow_plant_sim.plant_sim_node import PlantSimNode
+
+    plant = PlantSimNode()  # not spun: only the calls below run
+    try:
+        sent = []
+        publish = plant._pub.publish
+
+        def capture(msg):
+            sent.append((msg.header.stamp.sec, msg.header.stamp.nanosec))
+            publish(msg)
+        plant._pub.publish = capture
+
+        def answer(stamp=None):
+            msg = DutyCycles(f1=0.0, f2=0.0)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = stamp or sent[-1]
+            plant._on_command(msg)
+
+        def tick(late=False):
+            if late:
+                plant._last_tick = time.monotonic() - 5 * plant._period
+            plant._tick()
+
+        tick()
+        answer()
+        tick()  # the first cycle was answered in time
+        assert plant._missed_cycles == 0
+        tick()  # the second was not
+        assert plant._missed_cycles == 1
+        first_of_three = sent[-1]
+        tick()
+        answer(first_of_three)  # an answer to an older sample does not close the current one
+        tick()
+        assert plant._missed_cycles == 3
+        answer()
+        tick(late=True)
+        answer()  # answered, but its tick was late: one miss, not two
+        tick()
+        assert plant._missed_cycles == 4
+        answer()
+        tick(late=True)  # this tick is late: counted with its own cycle, at the next tick
+        assert plant._missed_cycles == 4
+        answer()
+        tick()
+        assert plant._missed_cycles == 5
+        assert plant._late == 2
+    finally:
+        plant.destroy_node()
