@@ -468,7 +468,9 @@ def test_topic_echo_list_hz_record(tmp_path):
         g.start_process('list', ELBOW + ['topic', 'list', '--wait', '4'])
         g.start_process('hz', ELBOW + ['topic', 'hz', '/piston_lengths', '--duration', '3.5',
                                        '--timeout', '15'])
-        g.start_process('record', ELBOW + ['record', str(out), 'piston_lengths', '--duration', '3'])
+        # --duration runs from the recorder's start, discovery included (up to ~3 s here, and
+        # more on a loaded machine: 3 s once recorded nothing), so it gets 8 s
+        g.start_process('record', ELBOW + ['record', str(out), 'piston_lengths', '--duration', '8'])
         for name in ('echo', 'list', 'hz', 'record'):
             assert g.wait_exit(name, 25) == 0, (name, g.logs(name))
         echo = g.logs('echo')
