@@ -118,7 +118,7 @@ def _parser() -> argparse.ArgumentParser:
                      help='topics to record (default: the elbow graph topics)')
     rec.add_argument('-a', '--all', action='store_true', help='record every topic that appears')
     rec.add_argument('--duration', type=float, default=0.0, metavar='S',
-                     help='stop after S seconds (default: until Ctrl-C)')
+                     help='stop S seconds after starting, discovery included (default: until Ctrl-C)')
     rec.set_defaults(func=_record)
     return p
 

@@ -7,7 +7,6 @@ It lives in elbow_fk because every other elbow package already depends on it
 
 from __future__ import annotations
 
-import gc
 import math
 import os
 import signal
@@ -545,10 +544,6 @@ def run(node_factory: Callable[[], Node], argv=None) -> int:
         executor = (SingleThreadedExecutor() if node.get_parameter('executor').value == 'single_threaded'
                     else _events_executor())
         executor.add_node(node)
-        # Everything built so far lives as long as the node: out of the collector's way, so
-        # a full collection in a 1 kHz callback walks only what the loop itself allocates.
-        gc.collect()
-        gc.freeze()
         try:
             set_cpu_affinity(node.get_parameter('cpu_affinity').value)
             set_realtime_priority(node.get_parameter('realtime_priority').value)
