@@ -424,3 +424,41 @@ def test_plant_sim_node_rejects_bad_duty_cycles(launched, ros_node, table):
         assert max(l1) - min(l1) < 1e-4 and max(l2) - min(l2) < 1e-4, (max(l1) - min(l1), max(l2) - min(l2))
     finally:
         probe.close()
+
+
+def test_plant_keeps_its_standing_reason_when_a_bad_command_arrives(ros_node):
+    """A latched emergency stop or a second commander closes the plant's valves for as
+    long as it lasts; a rejected command meanwhile is counted, but the status keeps
+    naming the standing reason (a rogue commander's out-of-order commands once replaced
+    '2 nodes publish duty cycles' with 'rejected command (out of order)')."""
+    from std_srvs.srv import Trigger
+
+    from elbow_plant_sim.plant_sim_node import PlantSimNode
+
+    plant = PlantSimNode()  # not spun: only the calls below run
+    try:
+        def command(f, stamp_offset_s=0.0):
+            msg = DutyCycles(f1=f, f2=f)
+            set_stamp(msg.header, plant.get_clock().now().nanoseconds * 1e-9 + stamp_offset_s)
+            plant._on_command(msg)
+
+        command(0.3)
+        assert plant.command == (0.3, 0.3) and plant.diagnostics.message == 'following valid commands'
+        plant._on_estop(Trigger.Request(), Trigger.Response())
+        latched = plant.diagnostics.message
+        assert latched.startswith('valves closed: emergency stop latched')
+        for bad in (math.nan, 1.5):
+            command(bad)
+        command(0.3, stamp_offset_s=-1.0)
+        assert plant.diagnostics.message == latched and plant.command == (0.0, 0.0)
+        assert plant.diagnostics.rejected['non_finite_duty'] == 1
+        assert plant.diagnostics.rejected['duty_out_of_range'] == 1
+        assert plant.diagnostics.rejected['stamp_too_old'] == 1
+        # without a standing reason, a rejected command is the reason
+        plant._on_reset(Trigger.Request(), Trigger.Response())
+        command(0.3)
+        command(math.nan)
+        assert plant.diagnostics.message == 'valves closed: rejected command (non finite duty)'
+        assert plant.command == (0.0, 0.0)
+    finally:
+        plant.destroy_node()

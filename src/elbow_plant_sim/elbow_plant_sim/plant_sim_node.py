@@ -159,6 +159,8 @@ class PlantSimNode(Node):
             reason = 'duty_out_of_range'
         if reason:
             self.diagnostics.reject(reason, f'f1={msg.f1!r} f2={msg.f2!r}')
+            if self._latched_estop or self._conflict > 1:
+                return  # closed already; the standing reason stays the one reported
             return self._close_valves(f'rejected command ({reason.replace("_", " ")})')
         self.latency.add(now - stamp)
         self._commands += 1
