@@ -23,9 +23,9 @@ os.environ['ROS_DOMAIN_ID'] = os.environ.get('ELBOW_TEST_DOMAIN_ID', str(_pick_d
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
 # The test process watches the graph with the nodes' own participant profile (2 s lease,
-# 20 ms shared-memory health check, node_tools.run's file): with Fast DDS's defaults its
-# participant stalls when a node it talks to is killed or stopped, and the watcher then
-# misses up to ~2 s of samples (the fault tests' still-checks failed on that).
+# user data over UDP only; node_tools.run's file): with Fast DDS's defaults its
+# participant keeps a killed node's endpoints for 20 s, and a node stopped while holding
+# its shared-memory port's lock blocks the watcher's own sends to it.
 _profile = os.path.join(os.path.dirname(__file__), os.pardir, 'src', 'elbow_fk', 'elbow_fk', 'data',
                         'fastdds_profile.xml')
 os.environ.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', os.path.abspath(_profile))

@@ -24,7 +24,6 @@ run two scenarios on one).
 """
 
 import sys
-import warnings
 from pathlib import Path
 
 import pytest
@@ -61,14 +60,12 @@ def test_controller_killed_mid_motion_plant_closes_valves_then_fresh_restart(lau
     assert r['detection_s'] <= r['timeout_s'] + MARGIN_S, r
     # ... and no further than that time at that speed allows (travel)
     assert r['travel_after_last_command_m'] <= 2.0 * r['speed_m_s'] * (r['timeout_s'] + MARGIN_S), r
-    if r['plant_silence_s'] > r['timeout_s'] + MARGIN_S:
-        # the plant's whole loop froze at the kill (~1 s, in ~1 of 10 runs, UDP or shared
-        # memory alike): the simulated arm froze with it, so it is safe here, but a driver
-        # built the same way would hold the last command that long (docs/safety.md, Faults)
-        warnings.warn(f"plant_sim_node's loop froze {r['plant_silence_s']:.3f} s at the controller's "
-                      'SIGKILL (its timeout fired late; the simulated arm did not move meanwhile)')
-    else:  # the rods really moved until the timeout: the measure is real
-        assert 0.8 * r['timeout_s'] <= r['detection_s'], r
+    # the plant's loop kept running through the kill: it closed the valves on its own
+    # timeout, not a frozen second later (it froze ~1 s in ~1 of 10-30 kills while user
+    # data went over shared memory, docs/safety.md)
+    assert r['plant_silence_s'] <= r['timeout_s'] + MARGIN_S, r
+    # the rods really moved until the timeout: the measure is real
+    assert 0.8 * r['timeout_s'] <= r['detection_s'], r
     assert r['residual_m'] <= fh.STILL_TOL_M
     assert r['plant_level'] == fh.ERROR and r['plant_message'].startswith('valves closed: no valid command')
     assert r['plant_valves'].startswith('closed (no valid command')
@@ -111,6 +108,9 @@ def test_fk_lost_controller_holds_then_resumes(launched, watch, how):
     assert r['mode'] == fh.TIMEOUT
     assert r['diag_level'] == fh.ERROR and 'valves closed: ' in r['diag_message']
     assert r['hold_deviation_m'] <= fh.STILL_TOL_M  # the arm holds
+    # ... and the plant kept sampling meanwhile: a lost reader must not stall its loop
+    # (it did for 1 s at a time, docs/safety.md; gaps under load stay below ~0.1 s)
+    assert r['plant_max_gap_s'] <= 0.25, r
     # tracking again. Mostly RUNNING: on a machine loaded beyond its cores (load 10+ seen)
     # or with a freshly started fk_node, a measurement gap > 50 ms trips the watchdog
     # again now and then, for a few ms (which is the watchdog doing its job)

@@ -30,7 +30,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
-# DDS participant profile of every node: 2 s discovery lease, 20 ms SHM health check (the file says why)
+# DDS participant profile of every node: 2 s discovery lease, user data over UDP only (the file says why)
 FASTDDS_PROFILE = Path(__file__).resolve().parent / 'data' / 'fastdds_profile.xml'
 
 _TYPES = {

@@ -14,33 +14,39 @@
      the ghost is gone about when a node has restarted; a live node would have to miss
      four announcements in a row to be dropped.
 
-  2. Shared-memory transport with a 20 ms port health check (default 1000 ms). When a
-     reader hangs (SIGSTOP, deadlock) its shared-memory port fills, and the writer's
-     send then waits for the port's health check: with the default, plant_sim_node's
-     publish() of piston_lengths blocked for 1.0 s at a time (2 of 5 runs with fk_node
-     stopped; 0 of 8 with 20 ms) -- its whole 1 kHz loop, command timeout included,
-     frozen. UDPv4 (loopback) stays as the second transport, as in the default set.
+  2. User data over UDPv4 only, never shared memory. A shared-memory port is guarded by
+     a mutex in the shared segment: when a reader's process stops (SIGSTOP, debugger,
+     cgroup freeze) or dies while its listener holds that mutex, every writer's
+     publish() to it blocks on the mutex for 1 s (Fast DDS's lock timeout) and again on
+     the next publish, until the reader's lease runs out. plant_sim_node's whole 1 kHz
+     loop, command timeout included, then ran once a second (3 of 20 runs with fk_node
+     stopped). rmw_fastrtps adds its own shared-memory
+     transport in ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST mode whatever this file says,
+     so the transport list alone does not keep it out: the default unicast locator
+     below (UDPv4, any address = every interface, well-known port) is what each
+     participant announces for user data, so no writer is ever given a shared-memory
+     locator to send to. Cost at 1 kHz (docs/performance.md): about +25 us median
+     sensor-to-command latency and a few % of a core per node. Sends never block
+     (non_blocking_send): a full socket buffer drops the datagram, as best effort does.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
     <transport_descriptors>
       <transport_descriptor>
-        <transport_id>elbow_shm</transport_id>
-        <type>SHM</type>
-        <healthy_check_timeout_ms>20</healthy_check_timeout_ms>
-      </transport_descriptor>
-      <transport_descriptor>
         <transport_id>elbow_udp</transport_id>
         <type>UDPv4</type>
+        <non_blocking_send>true</non_blocking_send>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="elbow_participant" is_default_profile="true">
       <rtps>
         <userTransports>
-          <transport_id>elbow_shm</transport_id>
           <transport_id>elbow_udp</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
+        <defaultUnicastLocatorList>
+          <locator><udpv4/></locator>
+        </defaultUnicastLocatorList>
         <builtin>
           <discovery_config>
             <leaseDuration><sec>2</sec><nanosec>0</nanosec></leaseDuration>
