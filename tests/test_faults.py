@@ -19,10 +19,14 @@ Tracking-quality checks use medians and percentiles, not maxima: on an overloade
 a > 50 ms gap somewhere in the loop trips the controller's watchdog now and then (it
 holds a few ms, then the arm catches up), which is the safety layer working.
 
+The last test checks the mechanism behind the two freeze checks directly: no node opens
+a shared-memory port for user data (docs/safety.md, "A stopped reader froze ...").
+
 Runtime 65-100 s: one graph bring-up per test (the emergency-stop and two-sources tests
 run two scenarios on one).
 """
 
+import re
 import sys
 from pathlib import Path
 
@@ -186,3 +190,45 @@ def test_emergency_stop_latches_until_reset(launched, watch):
         else:  # the controller keeps commanding; the latched plant refuses
             assert r['max_abs_duty_latched'] > 0.05, r
         assert not r['out_of_bounds']
+
+
+def _dds_receive_threads(pid: int) -> list[str]:
+    """Fast DDS's receive threads of a process: ``dds.udp.<port>``, ``dds.shm.<port>``."""
+    names = []
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            names.append((task / 'comm').read_text().strip())
+        except FileNotFoundError:  # the thread ended meanwhile
+            pass
+    return sorted(n for n in names if re.fullmatch(r'dds\.(udp|shm)\.\d+', n))
+
+
+def _receive_threads_of_a_started_plant(env: dict) -> list[str]:
+    import os
+
+    from elbow_control.graph import elbow_graph
+    from elbow_control.launcher import LaunchedGraph
+
+    with LaunchedGraph(echo=False, env={**os.environ, **env}) as graph:
+        graph.start([s for s in elbow_graph() if s.name == fh.PLANT])
+        # logged once the node (and so its participant, with every receive resource) exists
+        graph.wait_for_log(fh.PLANT, 'waiting for the first valid command', timeout=20.0)
+        return _dds_receive_threads(graph.process(fh.PLANT).pid)
+
+
+def test_user_data_never_goes_over_shared_memory(tmp_path, monkeypatch):
+    """The mechanism behind the two freeze checks above: with the nodes' own Fast DDS
+    profile (node_tools.run sets it) a node opens no shared-memory port, even in
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST mode, where rmw_fastrtps adds a
+    shared-memory transport of its own. Fast DDS's defaults, for contrast, do open one."""
+    import os
+
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    monkeypatch.delenv('FASTDDS_DEFAULT_PROFILES_FILE', raising=False)  # the node's own choice
+    ours = _receive_threads_of_a_started_plant({})
+    assert any(n.startswith('dds.udp.') for n in ours), ours
+    assert not any(n.startswith('dds.shm.') for n in ours), ours
+    empty = tmp_path / 'fastdds_defaults.xml'
+    empty.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n<dds xmlns="http://www.eprosima.com"><profiles/></dds>\n')
+    defaults = _receive_threads_of_a_started_plant({'FASTDDS_DEFAULT_PROFILES_FILE': str(empty)})
+    assert any(n.startswith('dds.shm.') for n in defaults), defaults
