@@ -15,19 +15,20 @@
      four announcements in a row to be dropped.
 
   2. User data over UDPv4 only, never shared memory. A shared-memory port is guarded by
-     a mutex in the shared segment: when a reader's process stops (SIGSTOP, debugger,
-     cgroup freeze) or dies while its listener holds that mutex, every writer's
-     publish() to it blocks on the mutex for 1 s (Fast DDS's lock timeout) and again on
-     the next publish, until the reader's lease runs out. plant_sim_node's whole 1 kHz
-     loop, command timeout included, then ran once a second (3 of 20 runs with fk_node
-     stopped). rmw_fastrtps adds its own shared-memory
-     transport in ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST mode whatever this file says,
-     so the transport list alone does not keep it out: the default unicast locator
-     below (UDPv4, any address = every interface, well-known port) is what each
-     participant announces for user data, so no writer is ever given a shared-memory
-     locator to send to. Cost at 1 kHz (docs/performance.md): about +25 us median
-     sensor-to-command latency and a few % of a core per node. Sends never block
-     (non_blocking_send): a full socket buffer drops the datagram, as best effort does.
+     a mutex in the shared segment. With fk_node stopped (SIGSTOP) while its listener
+     held that mutex, plant_sim_node's publish() of piston_lengths waited on it in
+     SharedMemManager::Port::try_push for 1.00 s, and again on the next publish, until
+     fk_node's lease ran out: the plant's whole 1 kHz loop, command timeout included,
+     ran once a second (3 of 20 runs). The ~1 s plant freezes seen in about 1 of 10-30
+     controller SIGKILLs are gone with the same change (0 of 20). rmw_fastrtps adds
+     its own shared-memory transport in ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST mode
+     whatever this file lists, so the transport list alone does not keep it out: the
+     default unicast locator below (UDPv4, any address = every interface, well-known
+     port) is what each participant announces for user data, so no writer is given a
+     shared-memory locator to send to. Cost at 1 kHz (docs/performance.md): about
+     +25 us median sensor-to-command latency and a few % of a core per node. Sends
+     never block (non_blocking_send): a full socket buffer drops the datagram, as best
+     effort does, and reliable topics resend.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
