@@ -26,7 +26,6 @@ Runtime 65-100 s: one graph bring-up per test (the emergency-stop and two-source
 run two scenarios on one).
 """
 
-import re
 import sys
 from pathlib import Path
 
@@ -192,17 +191,6 @@ def test_emergency_stop_latches_until_reset(launched, watch):
         assert not r['out_of_bounds']
 
 
-def _dds_receive_threads(pid: int) -> list[str]:
-    """Fast DDS's receive threads of a process: ``dds.udp.<port>``, ``dds.shm.<port>``."""
-    names = []
-    for task in Path(f'/proc/{pid}/task').iterdir():
-        try:
-            names.append((task / 'comm').read_text().strip())
-        except FileNotFoundError:  # the thread ended meanwhile
-            pass
-    return sorted(n for n in names if re.fullmatch(r'dds\.(udp|shm)\.\d+', n))
-
-
 def _receive_threads_of_a_started_plant(env: dict) -> list[str]:
     import os
 
@@ -213,7 +201,7 @@ def _receive_threads_of_a_started_plant(env: dict) -> list[str]:
         graph.start([s for s in elbow_graph() if s.name == fh.PLANT])
         # logged once the node (and so its participant, with every receive resource) exists
         graph.wait_for_log(fh.PLANT, 'waiting for the first valid command', timeout=20.0)
-        return _dds_receive_threads(graph.process(fh.PLANT).pid)
+        return fh.dds_receive_threads(graph.process(fh.PLANT).pid)
 
 
 def test_user_data_never_goes_over_shared_memory(tmp_path, monkeypatch):

@@ -488,6 +488,22 @@ def test_topic_echo_list_hz_record(tmp_path):
     assert len(recorded) >= 5 and all((m.l1, m.l2) == (0.0123, 0.04) for _, m in recorded)
 
 
+def test_cli_tools_join_with_the_nodes_dds_profile(monkeypatch):
+    """`elbow` tools set the nodes' Fast DDS profile for themselves (node_tools.use_dds_profile),
+    so they offer no shared-memory port a node would write into: stopped there (Ctrl-Z on
+    an echo), such a reader could block a node's publish() (docs/safety.md, Faults)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent / 'fixtures'))
+    import fault_harness as fh
+
+    monkeypatch.delenv('FASTDDS_DEFAULT_PROFILES_FILE', raising=False)
+    with LaunchedGraph(echo=False, env=dict(os.environ)) as g:
+        g.start_process('echo', ELBOW + ['topic', 'echo', 'no_such_topic', '--timeout', '20'])
+        g.wait_for_log('echo', 'waiting for /no_such_topic to appear', timeout=20)  # its node exists
+        threads = fh.dds_receive_threads(g.process('echo').pid)
+    assert any(n.startswith('dds.udp.') for n in threads), threads
+    assert not any(n.startswith('dds.shm.') for n in threads), threads
+
+
 def test_format_message_units_and_constants():
     from elbow_control.cli import format_message, rate_statistics
     from elbow_msgs.msg import ControllerState, ElbowAngles

@@ -149,7 +149,9 @@ class Observer:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+        from elbow_fk.node_tools import use_dds_profile
         self.rclpy = rclpy
+        use_dds_profile()
         rclpy.init()
         self.node = rclpy.create_node('elbow_bench')
         self._lock = threading.Lock()

@@ -229,7 +229,9 @@ class _Session:
         from rclpy.signals import SignalHandlerOptions
         self.rclpy = rclpy
         self.stop = False
+        from elbow_fk.node_tools import use_dds_profile
         self.context = rclpy.Context()
+        use_dds_profile()
         rclpy.init(args=['elbow'], context=self.context,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(f'_elbow_{role}_{os.getpid()}', context=self.context,

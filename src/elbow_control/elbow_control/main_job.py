@@ -93,7 +93,9 @@ def run(args) -> dict:
     run_time = args.run_time or (profile.duration + 2.0 if math.isfinite(profile.duration) else 10.0)
 
     # A context of its own: the job may run inside a process that already uses rclpy.
+    from elbow_fk.node_tools import use_dds_profile
     context = rclpy.Context()
+    use_dds_profile()  # the job's recorder too (and the nodes, which inherit it)
     rclpy.init(context=context)
     node = rclpy.create_node('elbow_job', context=context)
     executor = SingleThreadedExecutor(context=context)

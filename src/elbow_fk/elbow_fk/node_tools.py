@@ -500,6 +500,19 @@ def parameter_origin(argv, node_name: str, parameter: str) -> str:
     return origin
 
 
+def use_dds_profile() -> None:
+    """Give this process's DDS participants the elbow profile (``FASTDDS_PROFILE``) unless
+    the environment names a profile file already (a user's own file wins).
+
+    Call it before the process's first ``rclpy.init``: Fast DDS reads the file once. Every
+    elbow process does, nodes and tools alike: a crashed process's endpoints then leave
+    the graph within 2 s, not Fast DDS's default 20 s, and no process can block another's
+    ``publish()`` for 1 s by stopping while it holds a shared-memory port's lock (a
+    stopped ``elbow topic echo`` included).
+    """
+    os.environ.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', str(FASTDDS_PROFILE))
+
+
 def run(node_factory: Callable[[], Node], argv=None) -> int:
     """Common ``main`` of every elbow node.
 
@@ -514,10 +527,7 @@ def run(node_factory: Callable[[], Node], argv=None) -> int:
     is still up, so it can still command the valves shut before the node goes.
     """
     argv = sys.argv if argv is None else argv
-    # Before the first participant exists: a crashed node's endpoints then leave the
-    # graph within 2 s, not Fast DDS's default 20 s, and a hung reader cannot block our
-    # publish() for 1 s (a user's own profile file wins).
-    os.environ.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', str(FASTDDS_PROFILE))
+    use_dds_profile()
     name = getattr(node_factory, 'node_name', 'elbow')
     # rcl's own parse errors come with a C log line and a traceback: check files first
     problem = check_parameter_files(argv)

@@ -154,7 +154,9 @@ class Harness:
         self.DutyCycles = DutyCycles
         self.topics = Topics
         self.driver_name = node_name
+        from elbow_fk.node_tools import use_dds_profile
         self.context = rclpy.Context()
+        use_dds_profile()
         rclpy.init(args=['elbow_conformance'], context=self.context,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(f'elbow_conformance_{os.getpid()}', context=self.context,
