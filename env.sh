@@ -43,6 +43,6 @@ done
 # ros2 CLI or rosbag) uses the nodes' Fast DDS profile: in LOCALHOST mode a participant
 # on Fast DDS's defaults receives over shared memory, and one stopped there (Ctrl-Z on
 # an echo) can block the plant's publish() for 1 s at a time (docs/safety.md, Faults).
-export FASTDDS_DEFAULT_PROFILES_FILE="${FASTDDS_DEFAULT_PROFILES_FILE:-$_elbow_root/install/elbow_fk/lib/python3.11/site-packages/elbow_fk/data/fastdds_profile.xml}"
+export FASTDDS_DEFAULT_PROFILES_FILE="${FASTDDS_DEFAULT_PROFILES_FILE:-$_elbow_root/install/elbow_common/lib/python3.11/site-packages/elbow_common/data/fastdds_profile.xml}"
 export ELBOW_WORKSPACE="$_elbow_root"
 unset _elbow_root _elbow_site _elbow_libs _d

@@ -6,9 +6,9 @@ package_name = 'elbow_fk'
 
 setup(
     name=package_name,
-    version='0.1.0',
+    version='0.2.0',
     packages=find_packages(exclude=['test']),
-    package_data={package_name: ['data/*.yaml', 'data/*.xml', 'models/*.onnx', 'models/*.json']},
+    package_data={package_name: ['data/*.yaml', 'models/*.onnx', 'models/*.json']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -16,17 +16,15 @@ setup(
         ('share/' + package_name + '/models', glob('elbow_fk/models/*.onnx') + glob('elbow_fk/models/*.json')),
     ],
     install_requires=['setuptools'],
+    extras_require={'test': ['pytest']},
     zip_safe=False,
     maintainer='elbow maintainers',
     maintainer_email='elbow@example.com',
-    description='Kinematics, neural forward kinematics (ONNX) and fk_node for the elbow prosthesis.',
+    description='Kinematics, neural forward kinematics (ONNX, onnxruntime) and fk_node for the elbow prosthesis.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'fk_node = elbow_fk.fk_node:main',
-            'train_network = elbow_fk.training:main',
-            'network_study = elbow_fk.study:main',
-            'fk_benchmark = elbow_fk.benchmark:main',
         ],
     },
 )

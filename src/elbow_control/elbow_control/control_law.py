@@ -106,3 +106,47 @@ class ReferenceExtrapolator:
             self.held_outside_limits += 1
             return theta, phi
         return th, ph
+
+
+class GentleReturn:
+    """The reference the controller tracks right after (re)starting: it begins at the
+    measured pose and moves towards the live reference at no more than ``max_rate_rad_s``
+    on either joint, until it has caught up; from then on it is the live reference.
+
+    Without it, control resuming after a fault, a timeout or a reset jumps to wherever the
+    reference went meanwhile: a full-duty lurch of both rods (measured: 77-83 mm/s of
+    piston speed and 103 deg/s of joint speed after a 2 s stall, against 21-36 mm/s on the
+    trapezoid's ramps).
+    """
+
+    def __init__(self, max_rate_rad_s: float):
+        self.max_rate_rad_s = float(max_rate_rad_s)
+        self._tracked: tuple[float, float] | None = None  # None: caught up (or never started)
+
+    @property
+    def joining(self) -> bool:
+        return self._tracked is not None
+
+    def start(self, measured: tuple[float, float]) -> None:
+        self._tracked = (float(measured[0]), float(measured[1]))
+
+    def __call__(self, live: tuple[float, float], dt: float) -> tuple[float, float]:
+        tracked = self._tracked
+        if tracked is None:
+            return live
+        step = self.max_rate_rad_s * max(dt, 0.0)
+        out = []
+        caught_up = True
+        for current, target in zip(tracked, live):
+            delta = target - current
+            if abs(delta) > step:
+                caught_up = False
+                current += step if delta > 0 else -step
+            else:
+                current = target
+            out.append(current)
+        if caught_up:
+            self._tracked = None
+            return live
+        self._tracked = (out[0], out[1])
+        return self._tracked

@@ -16,7 +16,8 @@ times, frequencies, ...) may also be one number shared by both axes. Angle value
 pairs, so a single number is never silently applied to both joints.
 
 ``make_profile(kind, params)`` builds any of them from a flat mapping of ROS-style keys
-(``PROFILE_DEFAULTS`` lists them with their defaults; ``data/reference.yaml`` ships them).
+(``PROFILE_DEFAULTS`` lists them with their defaults; ``reference_params`` declares them,
+with reference_node's own, as the node's parameters).
 
 Note: ``ReferenceError`` here shadows Python's builtin of the same name (a weakref error)
 in any module that imports it by name; ``import elbow_control.references as refs`` and
@@ -32,6 +33,8 @@ from pathlib import Path
 from typing import Mapping, NamedTuple
 
 import numpy as np
+
+from elbow_common.params import Param
 
 DATA_DIR = Path(__file__).resolve().parent / 'data'
 EXAMPLE_CSV = DATA_DIR / 'waypoints_example.csv'
@@ -525,3 +528,42 @@ def make_profile(kind: str, params: Mapping | None = None, *, limits=DEFAULT_LIM
                                  f"{','.join(CSV_COLUMNS)} file)")
         return CsvWaypoints(resolve_csv_path(p['csv_file'], base_dir), limits=limits)
     return Constant((p['constant_theta_rad'], p['constant_phi_rad']), limits=limits)
+
+
+_UNITS = {'_rad': 'angle [rad]', '_s': 'time [s]', '_hz': 'frequency [Hz]',
+          'repeats': 'number of repetitions (0 = forever)'}
+
+
+def reference_params() -> list[Param]:
+    """reference_node's parameters: the profile and its shape, the rate, when to start."""
+    params = [Param('profile', 'trapezoid', 'reference profile', choices=PROFILE_KINDS)]
+    for keys in PROFILE_DEFAULTS.values():
+        for key, default in keys.items():
+            unit = next((d for suffix, d in _UNITS.items() if key.endswith(suffix)), key)
+            if isinstance(default, str):
+                params.append(Param(key, default, f'{key}: waypoint file (columns '
+                                    f'{", ".join(CSV_COLUMNS)}); relative paths are tried against '
+                                    'the working directory, then this package\'s data directory'))
+            elif isinstance(default, int):
+                params.append(Param(key, default, f'{key}: {unit}', (0, 1000000)))
+            elif key.endswith('_rad'):
+                # the joint ranges themselves are checked on the whole profile by
+                # make_profile; this range only catches gross typos
+                params.append(Param(key, float(default), f'{key}: {unit}', (-2 * math.pi, 2 * math.pi)))
+            else:
+                params.append(Param(key, float(default), f'{key}: {unit}', (0.0, 3600.0)))
+    return params + [
+        Param('publish_rate_hz', 100.0, 'reference publishing rate [Hz]; controller_node '
+              'continues the slope between samples (its reference_extrapolation_s): offline, '
+              '100 Hz tracks as 1 kHz does at a tenth of the messages', (1.0, 2000.0),
+              read_only=True),
+        Param('start', 'on_subscriber', 'when the profile clock starts: on_subscriber (when '
+              'the first subscriber appears), immediately, or on_request (the ~/start '
+              'service); until then the t = 0 value is published',
+              choices=('on_subscriber', 'immediately', 'on_request'), read_only=True),
+        Param('geometry_file', '', 'geometry whose joint ranges bound the references; empty = '
+              'the shipped one', read_only=True),
+    ]
+
+
+PROFILE_KEYS = tuple(k for keys in PROFILE_DEFAULTS.values() for k in keys) + ('profile',)

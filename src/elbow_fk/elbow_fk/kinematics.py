@@ -50,7 +50,7 @@ class Geometry:
 
     @classmethod
     def from_yaml(cls, path: str | Path | None = None) -> Geometry:
-        from elbow_fk.parameter_files import read_yaml_mapping
+        from elbow_common.parameter_files import read_yaml_mapping
         path = Path(path) if path else DEFAULT_GEOMETRY_FILE
         data = read_yaml_mapping(path, 'geometry file', GeometryError)
         keys = ('platform_points', 'base_points', 'rest_length')

@@ -88,18 +88,67 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-import yaml
 
 from elbow_fk.kinematics import Geometry, inverse_kinematics, jacobian, newton_step
-from elbow_fk.parameter_files import load_ros_parameters
+from elbow_common.parameter_files import load_ros_parameters
+from elbow_common.params import ConfigError, Param, overlay
+from elbow_common.params import defaults as params_defaults
 
-DEFAULT_PARAMS_FILE = Path(__file__).resolve().parent / 'data' / 'plant.yaml'
-NODE_NAME = 'plant_sim_node'
-
-#: Keys of plant.yaml that belong to the node, not to the physical model; accepted and
-#: ignored by ``PlantParams.from_ros_params`` (``use_sim_time`` is ROS's own).
-NODE_PARAMETER_KEYS = frozenset({'sensor_rate_hz', 'command_timeout_s', 'random_seed',
-                                 'geometry_file', 'use_sim_time'})
+# Every physical parameter with its shipped value and why (the paper gives none: each is
+# sized for a prosthesis-scale cylinder), and its admissible range [SI]: wide enough for any
+# prosthesis-sized cylinder, narrow enough to catch a unit slip (mm for m, bar for Pa).
+# plant_sim_node declares exactly these (``ros2 param describe`` shows the reasons); only
+# the payload may change while running (picking up an object is safe).
+MODEL_PARAMS = [
+    # --- hydraulics (Eq. 8-10) ---
+    Param('supply_pressure_pa', 7.0e6, 'p_ext [Pa, gauge]: micro gear pump + small accumulator, '
+          '5-10 MPa class; holds ~4 kg at the hand at the worst pose', (1.0e5, 5.0e7), read_only=True),
+    Param('tank_pressure_pa', 1.0e5, '[Pa, gauge] bladder reservoir preloaded to ~1 bar so the '
+          'return line never cavitates or draws air', (0.0, 1.0e6), read_only=True),
+    Param('bore_diameter_m', 0.010, '[m] 10 mm bore: A_sup = 78.5 mm^2, 550 N push at p_ext, '
+          'fits inside a forearm shell', (0.002, 0.05), read_only=True),
+    Param('rod_diameter_m', 0.005, '[m] 5 mm rod (buckling-safe over 80 mm): A_inf = 58.9 mm^2, '
+          'area ratio 1.33', (0.001, 0.04), read_only=True),
+    Param('valve_flow_coefficient', 1.8e-9, 'k [m^3 s^-1 Pa^-0.5]: 0.29 L/min at 7 MPa drop -> '
+          'no-load 60 mm/s out, 79 mm/s in; 90 deg flexion in ~0.7 s', (1.0e-12, 1.0e-6),
+          read_only=True),
+    Param('viscous_friction_ns_per_m', 150.0, 'c [N s/m]: O-ring rod + piston seals, ~10 N at '
+          '70 mm/s (about 2% of the stall force)', (0.0, 1.0e5), read_only=True),
+    # --- forearm, payload, gravity (load force F of Eq. 10 via F = J^-T tau) ---
+    Param('forearm_mass_kg', 1.2, '[kg] forearm + hand + valves of a powered prosthesis (about a '
+          "human forearm's 1.5 kg, lighter)", (0.1, 10.0), read_only=True),
+    Param('forearm_com_distance_m', 0.15, '[m] centre of mass half way along a 0.30 m forearm, '
+          'on its long axis', (0.0, 0.5), read_only=True),
+    Param('forearm_inertia_transverse_kgm2', 0.009, '[kg m^2] about the centre of mass, flexion '
+          'direction: slender rod m L^2 / 12 = 1.2 * 0.30^2 / 12', (0.0, 1.0), read_only=True),
+    Param('forearm_inertia_axial_kgm2', 0.0008, '[kg m^2] about the long axis (pronation): '
+          'cylinder m r^2 / 2 with r = 0.036 m', (1.0e-6, 1.0), read_only=True),
+    Param('payload_mass_kg', 0.5, '[kg] an everyday object held in the hand (full water bottle); '
+          'settable while running', (0.0, 10.0)),
+    Param('payload_distance_m', 0.32, '[m] grip centre: 0.30 m forearm + palm, from the elbow '
+          'axis; settable while running', (0.0, 0.6)),
+    Param('gravity_m_s2', 9.81, '[m/s^2] standard gravity, along -z of the humerus frame (upper '
+          'arm hanging vertical)', (0.0, 20.0), read_only=True),
+    # --- end stops ---
+    Param('stroke_min_m', [-0.007, -0.007], '[m] per piston: 1.2 mm below the workspace IK '
+          'minimum (-5.84 mm), a mechanical margin', read_only=True),
+    Param('stroke_max_m', [0.071, 0.071], '[m] per piston: 1.0 mm beyond the workspace IK '
+          'maximum (69.97 mm)', read_only=True),
+    Param('hinge_stop_margin_rad', 0.0035, '[rad] hinge stops 0.2 deg outside +-70 / 0..90 deg: '
+          "room for overshoot, inside the FK's 0.5 deg tolerance", (0.0, 0.0087), read_only=True),
+    # --- position sensors (one per rod) ---
+    Param('sensor_noise_std_m', 5.0e-6, '[m] 5 um rms: linear potentiometer/magnetostrictive '
+          'sensor with a filtered 16-bit ADC', (0.0, 1.0e-3), read_only=True),
+    Param('sensor_resolution_m', 2.0e-6, '[m] 2 um quantum: ~15 effective bits over the 78 mm '
+          'stroke; 0 = no quantisation', (0.0, 1.0e-3), read_only=True),
+    # --- simulation ---
+    Param('integration_step_s', 1.0e-4, '[s] 0.1 ms fixed substep: 10 per 1 ms control period, '
+          'well below the ~2 ms acceleration time', (1.0e-6, 1.0e-3), read_only=True),
+    Param('initial_theta_rad', 0.0, '[rad] rest pose: neutral pronation', (-1.23, 1.23),
+          read_only=True),
+    Param('initial_phi_rad', 0.0, '[rad] rest pose: forearm hanging straight (full extension)',
+          (-0.01, 1.58), read_only=True),
+]
 
 # Validation kinds for the fields below.
 _POSITIVE, _NONNEG, _FINITE, _PAIR = 'positive', 'non-negative', 'finite', 'pair'
@@ -168,28 +217,27 @@ class PlantParams:
 
     # -- construction ---------------------------------------------------------------
     @classmethod
-    def from_ros_params(cls, mapping: Mapping[str, Any]) -> PlantParams:
-        """Build from the ``ros__parameters`` mapping of a ROS 2 parameters file.
-
-        Every physical parameter is required; node-level keys (``NODE_PARAMETER_KEYS``)
-        are ignored; any other key is an error (it is most likely a typo).
-        """
-        if not isinstance(mapping, Mapping):
-            raise ValueError(f'ros__parameters must be a mapping; got {type(mapping).__name__}')
-        names = [f.name for f in fields(cls)]
-        missing = [n for n in names if n not in mapping]
-        if missing:
-            raise ValueError(f'missing plant parameter(s): {", ".join(missing)}')
-        unknown = sorted(set(mapping) - set(names) - NODE_PARAMETER_KEYS)
-        if unknown:
-            raise ValueError(f'unknown plant parameter(s): {", ".join(map(str, unknown))}')
-        return cls(**{n: mapping[n] for n in names})
+    def defaults(cls) -> PlantParams:
+        """The shipped plant (``MODEL_PARAMS``)."""
+        return cls(**params_defaults(MODEL_PARAMS))
 
     @classmethod
-    def from_yaml(cls, path: str | Path | None = None, node_name: str = NODE_NAME) -> PlantParams:
-        """Read ``<node_name>: ros__parameters:`` (or ``/**:``) from a ROS parameters file."""
-        path = Path(path) if path else DEFAULT_PARAMS_FILE
-        return cls.from_ros_params(load_ros_parameters(path, node_name))
+    def from_ros_params(cls, mapping: Mapping[str, Any], ignore=(), where: str = 'parameters') -> PlantParams:
+        """The shipped plant with the model keys of ``mapping`` (a ``ros__parameters``
+        mapping) on top; keys in ``ignore`` belong to someone else (the node); any other key
+        is an error naming ``where`` (most likely a typo)."""
+        if not isinstance(mapping, Mapping):
+            raise ValueError(f'ros__parameters must be a mapping; got {type(mapping).__name__}')
+        mine = {k: v for k, v in mapping.items() if k not in set(ignore)}
+        try:
+            return cls(**overlay(MODEL_PARAMS, mine, where))
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, node_name: str = 'plant_sim_node', ignore=()) -> PlantParams:
+        """The shipped plant with the section for ``node_name`` of a ROS parameters file on top."""
+        return cls.from_ros_params(load_ros_parameters(path, node_name), ignore, str(path))
 
     def to_ros_params(self) -> dict[str, Any]:
         """The ``ros__parameters`` mapping (floats, lists); inverse of ``from_ros_params``."""

@@ -1,0 +1,112 @@
+"""One node's entry on /diagnostics (diagnostic_msgs/DiagnosticArray): a level and a
+message, counters of rejected input by reason, and the node's own figures."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from typing import Callable
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+
+from elbow_common.params import Param
+from elbow_common.status import ERROR, OK, WARN  # noqa: F401  (re-exported for nodes)
+
+
+def diagnostics_params() -> list[Param]:
+    return [Param('diagnostics_period_s', 0.5, 'period of the /diagnostics status [s]', (0.05, 10.0),
+                  read_only=True)]
+
+
+class Diagnostics:
+    """Publishes periodically and at once on every change of level or message.
+
+    ``values`` maps a key to a value or a callable giving it (a dict value becomes one key
+    per item, so tools need not parse). ``on_report`` callbacks run before each periodic
+    report (the node refreshes its slow checks there, at the diagnostics rate).
+    """
+
+    # A report costs 0.3-0.5 ms in a 1 kHz node (its values, the message, publish): sent
+    # from the timer it delays the next sample past its period (measured: most of the
+    # loop's late cycles came at the nodes' 2 Hz report times). While a loop runs, the
+    # report waits for the end of the node's cycle, the idle time before the next sample;
+    # with no cycle for LOOP_IDLE_S the timer sends it itself.
+    LOOP_IDLE_S = 0.05
+
+    def __init__(self, node: Node, period_s: float, hardware_id: str = 'elbow'):
+        self._node = node
+        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.name = node.get_name()
+        self.hardware_id = hardware_id
+        self.level, self.message = OK, 'starting'
+        self.rejected: Counter = Counter()
+        self.values: dict[str, Callable[[], object] | object] = {}
+        self.on_report: list[Callable[[], None]] = []
+        self._due = False
+        self._cycle_seen = -math.inf  # monotonic time of the last end_of_cycle()
+        node.create_timer(period_s, self._on_timer)
+
+    def _on_timer(self):
+        if self._due or time.monotonic() - self._cycle_seen >= self.LOOP_IDLE_S:
+            self._due = False
+            self._periodic_report()
+        else:
+            self._due = True
+
+    def _periodic_report(self):
+        for refresh in self.on_report:  # may change the level: set() then reports at once
+            refresh()
+        self.publish()
+
+    def end_of_cycle(self):
+        """Call at the end of a loop callback, after its output went out: a report that
+        fell due during the cycle is sent now."""
+        self._cycle_seen = time.monotonic()
+        if self._due:
+            self._due = False
+            self._periodic_report()
+
+    def set(self, level: int, message: str):
+        """Set the level and message; a change is logged and reported at once."""
+        changed = (level, message) != (self.level, self.message)
+        self.level, self.message = level, message
+        if changed:
+            # one call site per severity: rclpy refuses a call site whose severity changes
+            logger = self._node.get_logger()
+            if level == OK:
+                logger.info(message)
+            elif level == WARN:
+                logger.warning(message)
+            else:
+                logger.error(message)
+            self.publish()
+
+    def reject(self, reason: str, detail: str):
+        """Count a rejected input; log at most once per reason per second."""
+        self.rejected[reason] += 1
+        self._node.get_logger().warning(f'rejected input ({reason}): {detail}',
+                                        throttle_duration_sec=1.0)
+
+    def publish(self):
+        status = DiagnosticStatus(level=self.level, name=self.name, message=self.message,
+                                  hardware_id=self.hardware_id)
+        values = {f'rejected_{k}': v for k, v in sorted(self.rejected.items())}
+        values['rejected_total'] = sum(self.rejected.values())
+        for key, value in self.values.items():
+            value = value() if callable(value) else value
+            if isinstance(value, dict):
+                values.update({f'{key}_{k}': v for k, v in value.items()})
+            else:
+                values[key] = value
+        status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        self._pub.publish(msg)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    return str(value)

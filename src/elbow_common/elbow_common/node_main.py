@@ -1,0 +1,183 @@
+"""The one ``main`` of every elbow process: one node (``run``) or several in one process
+(``run_composed``, the container), with the signal handling, the executor and the
+process's real-time scheduling in one place.
+
+Start-up problems (a ConfigError, a file error raised by a core) end the process with one
+line naming the node, the file or argument and the problem, and status 2.
+
+SIGINT and SIGTERM are handled here, not by rclpy: rclpy's handlers never stop
+rclpy.experimental.EventsExecutor.spin() (measured: the process ignores both), and that
+spin() keeps the GIL, so no Python handler could run during it either. Spinning in short
+spin_once() slices lets the handler run within 0.1 s; each node's ``close()`` then runs
+while the context is still up, so it can still command the valves shut before it goes.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from typing import Callable, Sequence
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from elbow_common import realtime
+from elbow_common.dds import use_dds_profile
+from elbow_common.names import GRAPH_NODE_NAMES
+from elbow_common.params import ConfigError, Param
+from elbow_common.parameter_files import check_parameter_files, unknown_sections
+
+_ARGS: dict[int, list[str]] = {}
+
+
+def process_params() -> list[Param]:
+    """Parameters of a process, not of one node: declared by a node running alone, or by
+    the container for all the nodes it holds."""
+    return [
+        Param('executor', 'events', 'rclpy executor: events (rclpy.experimental.EventsExecutor, '
+              'lower callback overhead) or single_threaded', choices=('events', 'single_threaded'),
+              read_only=True),
+    ] + realtime.realtime_params()
+
+
+def init(args: Sequence[str] | None = None, context: Context | None = None) -> Context:
+    """``rclpy.init`` with the nodes' DDS profile and without rclpy's signal handlers,
+    remembering ``args``: each node reads its overrides from them (``ros_args``)."""
+    use_dds_profile()
+    context = context or rclpy.get_default_context()
+    rclpy.init(args=list(args) if args is not None else None, context=context,
+               signal_handler_options=SignalHandlerOptions.NO)
+    _ARGS[id(context)] = list(args or [])
+    return context
+
+
+def ros_args(context: Context) -> list[str]:
+    """The arguments ``init`` was given for ``context`` ([] if it was not used)."""
+    return _ARGS.get(id(context), [])
+
+
+class NodeClock:
+    """The ``elbow_common.clock`` interface over a node: stamps in the node's ROS time
+    (use_sim_time honoured), timeouts on the OS monotonic clock. ``stamp_now_ns`` reads the
+    rcl clock handle directly (~0.5 us instead of ~3 us for ``get_clock().now()``)."""
+
+    def __init__(self, node: Node):
+        self._get_now = node.get_clock().handle.get_now
+
+    def stamp_now_ns(self) -> int:
+        return self._get_now().nanoseconds
+
+    def stamp_now(self) -> float:
+        return self._get_now().nanoseconds * 1e-9
+
+    monotonic = staticmethod(time.monotonic)
+
+
+class ElbowNode(Node):
+    """Base of every elbow node: its ``params`` declared with ``elbow_common.ros_parameters``
+    (plus the process parameters when it runs alone), a ``NodeClock``, and ``close()`` for
+    its last words at shutdown. ``node_options`` go to rclpy's Node (e.g. ``context``)."""
+
+    def __init__(self, name: str, params: list[Param], *, standalone: bool = True, **node_options):
+        from elbow_common.ros_parameters import declare_parameters
+        super().__init__(name, **node_options)
+        self.params = declare_parameters(self, params + (process_params() if standalone else []))
+        self.clock = NodeClock(self)
+
+    def close(self) -> None:
+        """Called once at shutdown while the context is still up (valves closed here)."""
+
+
+class _ContainerNode(ElbowNode):
+    def __init__(self):
+        super().__init__('elbow_container', [])
+
+
+def _executor(kind: str, context: Context):
+    if kind == 'single_threaded':
+        return SingleThreadedExecutor(context=context)
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+def _startup_problem(argv) -> str | None:
+    problem = check_parameter_files(argv)
+    if problem:
+        return problem
+    unknown = unknown_sections(argv, GRAPH_NODE_NAMES)
+    if unknown:
+        path, key = unknown[0]
+        from elbow_common.params import close_match
+        return (f'{path}: section {key!r} names no node of the elbow graph'
+                f'{close_match(key.rsplit("/", 1)[-1], GRAPH_NODE_NAMES)}')
+    return None
+
+
+def run(node_factory: Callable[[], ElbowNode], argv=None) -> int:
+    """``main`` of a process running one node (``ros2 run <pkg> <node>``)."""
+    return _run([node_factory], argv, composed=False)
+
+
+def run_composed(node_factories: Sequence[Callable[..., ElbowNode]], argv=None) -> int:
+    """``main`` of the container: every node of ``node_factories`` in this one process,
+    on one executor, still talking over DDS topics. The container's own node
+    (``elbow_container``) holds the process parameters (executor, scheduling)."""
+    return _run(list(node_factories), argv, composed=True)
+
+
+def _run(factories, argv, composed: bool) -> int:
+    argv = sys.argv if argv is None else argv
+    label = 'elbow_container' if composed else getattr(factories[0], 'node_name', 'elbow')
+    # rcl's own parse errors come with a C log line and a traceback: check files first
+    problem = _startup_problem(argv)
+    if problem is None:
+        try:
+            context = init(argv)
+        except RuntimeError as exc:  # rclpy's RCLError: arguments rcl could not parse
+            problem = str(exc).split(', at /')[0].replace('\n', ' ')
+    if problem is not None:
+        print(f'{label}: error: {problem}', file=sys.stderr)
+        return 2
+    stop: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
+    nodes: list[ElbowNode] = []
+    scheduling = None
+    current = label  # the node being built, to name it in a start-up error
+    try:
+        try:
+            if composed:
+                nodes.append(_ContainerNode())
+            for factory in factories:
+                current = getattr(factory, 'node_name', label)
+                nodes.append(factory(standalone=False) if composed else factory())
+            current = label
+            process = nodes[0].params
+            realtime.check_scheduling(process)
+        except (ConfigError, OSError, ValueError) as exc:
+            print(f'{current}: error: {exc}', file=sys.stderr)
+            return 2
+        executor = _executor(process['executor'], context)
+        for node in nodes:
+            executor.add_node(node)
+        try:
+            scheduling = realtime.Scheduling(process)
+            scheduling.apply()
+        except ConfigError as exc:
+            print(f'{label}: error: {exc}', file=sys.stderr)
+            return 2
+        while not stop and context.ok():
+            executor.spin_once(timeout_sec=0.1)
+        return 0
+    finally:
+        if scheduling is not None:
+            scheduling.release()
+        for node in reversed(nodes):
+            if context.ok():
+                node.close()
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -1,0 +1,161 @@
+"""One source per stream, judged by publisher identity. No ROS import.
+
+Every consumer of a 1 kHz stream (fk_node: piston_lengths, controller_node: elbow_angles and
+reference_angles, the driver: duty_cycles) expects exactly one publisher. Two of them
+(a second driver, a stray bag replay, a second graph on the same domain, a rogue node) must
+never be mixed: the arm would follow whichever sample came last. ``SourceGuard`` is that
+rule for one stream:
+
+* A source is the DDS publisher's GID (the writer's endpoint identifier, carried with every
+  sample). A node name is only a label for messages: any node can take any name.
+* The first source heard becomes the expected one. A sample from another source while the
+  expected one is still on the graph is a conflict: from then on every sample is refused
+  (the consumer fails safe: valves closed) until the conflict is resolved.
+* A conflict is resolved when only one publisher is left on the graph and
+  - for a command or reference stream: a deliberate ``reset()`` (the node's ~/reset), which
+    is refused while the conflict is still present;
+  - for a sensor stream (``auto_clear_s`` set): by itself once no second source has been
+    heard for ``auto_clear_s``; the remaining publisher becomes the expected source.
+* If the expected source has left the graph (a restarted driver or controller gets a new
+  GID), the next source takes over with a fresh stamp history.
+* Stamps are checked per source (``StampGuard``): a rogue's stamps can never make the
+  genuine samples look out of order.
+
+The graph is read through an injected ``publishers()`` callable (GID and node name of each
+publisher on the topic), and only on rare events: a new source, a ``refresh``, a reset.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+from elbow_common.stamps import StampGuard
+
+
+@dataclass(frozen=True)
+class Publisher:
+    gid: bytes
+    node: str  # fully qualified node name, for messages only
+
+
+@dataclass
+class Conflict:
+    heard: dict[bytes, float]  # every source heard since it began -> monotonic time last heard
+    since: float  # monotonic time it was detected
+
+    @property
+    def sources(self) -> tuple[bytes, ...]:
+        return tuple(self.heard)
+
+
+def short_gid(gid: bytes) -> str:
+    """A GID as people read it in a diagnostic (the last 6 bytes: entity and a bit of
+    the participant, enough to tell two publishers apart)."""
+    return gid[-6:].hex()
+
+
+class SourceGuard:
+    """The single-source rule for one stream (see the module docstring)."""
+
+    def __init__(self, stream: str, stamps: StampGuard,
+                 publishers: Callable[[], Sequence[Publisher]], *, auto_clear_s: float | None = None):
+        self.stream = stream
+        self._limits = stamps
+        self._publishers = publishers
+        self.auto_clear_s = auto_clear_s
+        self.expected: bytes | None = None
+        self._stamps = self._fresh_stamps()
+        self.conflict: Conflict | None = None
+        self._names: dict[bytes, str] = {}
+
+    def _fresh_stamps(self) -> StampGuard:
+        return StampGuard(self._limits.max_age_s, self._limits.max_lead_s)
+
+    def set_stamp_limits(self, max_age_s: float, max_lead_s: float) -> None:
+        self._limits.max_age_s = self._stamps.max_age_s = float(max_age_s)
+        self._limits.max_lead_s = self._stamps.max_lead_s = float(max_lead_s)
+
+    # ---------------------------------------------------------------- per sample
+    def admit(self, source: bytes, sec: int, nanosec: int, now_stamp: float,
+              now_mono: float, advance: bool = True) -> str | None:
+        """None if the sample may be used, else the reason it is refused:
+        second_source (this sample started a conflict), source_conflict (a conflict is
+        latched), or a stamp reason of the source's own history. ``advance=False`` checks
+        the stamp without making it the newest (see ``StampGuard.check``)."""
+        if self.conflict is not None:
+            self.conflict.heard[source] = now_mono
+            return 'source_conflict'
+        if source != self.expected:
+            if self.expected is not None and self._present(self.expected):
+                self.conflict = Conflict({self.expected: now_mono, source: now_mono}, now_mono)
+                return 'second_source'
+            self._take_over(source)
+        return self._stamps.check(sec, nanosec, now_stamp, advance)
+
+    def _take_over(self, source: bytes) -> None:
+        self.expected = source
+        self._stamps = self._fresh_stamps()
+
+    def _present(self, gid: bytes) -> bool:
+        publishers = self._publishers()
+        self._names.update({p.gid: p.node for p in publishers})
+        return any(p.gid == gid for p in publishers)
+
+    # ---------------------------------------------------------------- graph events
+    def refresh(self, now_mono: float) -> None:
+        """Re-read the graph (call it at a low rate, e.g. with diagnostics): clears a sensor
+        stream's conflict once it has been gone long enough, forgets an expected source
+        that left the graph."""
+        publishers = self._publishers()
+        self._names.update({p.gid: p.node for p in publishers})
+        gids = {p.gid for p in publishers}
+        if self.conflict is None:
+            if self.expected is not None and self.expected not in gids:
+                self.expected = None  # it left: the next source takes over, stamps fresh
+            return
+        if self.auto_clear_s is None or len(gids) > 1:
+            return
+        others = [t for g, t in self.conflict.heard.items() if g not in gids]
+        if all(now_mono - t >= self.auto_clear_s for t in others):
+            self._resolve(gids)
+
+    def reset(self) -> str | None:
+        """A deliberate reset of a latched conflict. None if cleared (or none latched),
+        else why it stays latched."""
+        if self.conflict is None:
+            return None
+        publishers = self._publishers()
+        self._names.update({p.gid: p.node for p in publishers})
+        if len(publishers) > 1:
+            return f'{len(publishers)} publishers on {self.stream} still: ' + self.names(
+                [p.gid for p in publishers])
+        self._resolve({p.gid for p in publishers})
+        return None
+
+    def _resolve(self, gids: set[bytes]) -> None:
+        self.conflict = None
+        if len(gids) == 1:
+            self._take_over(next(iter(gids)))
+        else:
+            self.expected = None
+            self._stamps = self._fresh_stamps()
+
+    # ---------------------------------------------------------------- words
+    def name(self, gid: bytes) -> str:
+        return f'{self._names.get(gid, "unknown node")} (gid {short_gid(gid)})'
+
+    def names(self, gids) -> str:
+        return ' and '.join(self.name(g) for g in gids)
+
+    def describe_conflict(self) -> str:
+        """One line naming the sources of the latched conflict ('' if none)."""
+        if self.conflict is None:
+            return ''
+        sources = self.conflict.sources
+        nodes = [self._names.get(g) for g in sources]
+        second_graph = len(set(nodes)) < len(nodes) and None not in nodes
+        text = f'{len(sources)} sources publish {self.stream}: {self.names(sources)}'
+        if second_graph:
+            text += ' (two nodes of the same name: a second graph on this ROS domain?)'
+        return text

@@ -1,0 +1,84 @@
+"""Header stamps: conversions and the checks every consumer applies. No ROS import.
+
+A stamp is (sec, nanosec) as in builtin_interfaces/Time. Every message derived from a
+sensor sample carries that sample's stamp, so the age of an input, and the latency of
+the loop, are measured against it.
+"""
+
+from __future__ import annotations
+
+import math
+
+from elbow_common.params import Param
+
+NS_PER_S = 1_000_000_000
+
+
+def stamp_seconds(sec: int, nanosec: int) -> float:
+    return sec + nanosec * 1e-9
+
+
+def split_ns(nanoseconds: int) -> tuple[int, int]:
+    """nanoseconds since the epoch -> (sec, nanosec)."""
+    return divmod(int(nanoseconds), NS_PER_S)
+
+
+def stamp_problem(sec: int, nanosec: int) -> str | None:
+    """The reason a stamp is malformed (None if well-formed): builtin_interfaces/Time
+    requires 0 <= nanosec < 1e9, and an elbow sample always carries a positive time."""
+    if not 0 <= nanosec < NS_PER_S:
+        return 'invalid_stamp'
+    if sec <= 0:
+        return 'unstamped'
+    return None
+
+
+class StampGuard:
+    """Rejects samples that are malformed, stamped in the future, too old, or not newer
+    than the last accepted one. One guard per source: a sample from another source is
+    judged against that source's history, never this one's (``SourceGuard`` keeps one per
+    publisher)."""
+
+    def __init__(self, max_age_s: float, max_lead_s: float):
+        self.max_age_s = float(max_age_s)
+        self.max_lead_s = float(max_lead_s)
+        self._last = -math.inf
+
+    def reset(self) -> None:
+        self._last = -math.inf
+
+    @property
+    def last(self) -> float:
+        """Stamp [s] of the last accepted sample (-inf before the first)."""
+        return self._last
+
+    def check(self, sec: int, nanosec: int, now_s: float, advance: bool = True) -> str | None:
+        """None if the sample is acceptable (and, if ``advance``, remember its stamp), else
+        the reason key: invalid_stamp, unstamped, stamp_from_future, stamp_too_old,
+        out_of_order."""
+        problem = stamp_problem(sec, nanosec)
+        if problem:
+            return problem
+        stamp = stamp_seconds(sec, nanosec)
+        if stamp > now_s + self.max_lead_s:
+            return 'stamp_from_future'
+        if stamp < now_s - self.max_age_s:
+            return 'stamp_too_old'
+        if stamp <= self._last:
+            return 'out_of_order'
+        if advance:
+            self._last = stamp
+        return None
+
+
+def stamp_params(what: str = 'samples') -> list[Param]:
+    """The stamp limits of a consumer of ``what``: both are safety limits (tighten-only).
+    A sample is used only if it is at most ``max_stamp_age_s`` old: the arm moves at most
+    79 mm/s x that (full duty) while a decision is made on it (docs/safety.md)."""
+    return [
+        Param('max_stamp_age_s', 0.1, f'{what} whose header stamp is older than this are '
+              'refused [s]; safety limit (the rods move up to 79 mm/s x this meanwhile)',
+              (0.001, 0.2), tighten_only=True),
+        Param('max_stamp_lead_s', 0.01, f'{what} stamped further in the future than this are '
+              'refused [s]; safety limit', (0.0, 0.1), tighten_only=True),
+    ]
