@@ -8,3 +8,10 @@ BASE_FRAME = 'elbow_base'
 #: name is a typo (``controler_node``): refused at start-up, because rcl would ignore it.
 GRAPH_NODE_NAMES = ('reference_node', 'fk_node', 'controller_node', 'plant_sim_node',
                     'elbow_visualizer', 'elbow_container')
+
+#: The two joints, as the URDF (elbow_description) names them, in the project's (theta, phi)
+#: order: R = Rx(phi) Rz(theta), so flexion (phi, about the elbow axis x) comes first in the
+#: chain from the base and pronation/supination (theta, about the forearm's long axis z) after.
+THETA_JOINT = 'forearm_pronation_joint'
+PHI_JOINT = 'elbow_flexion_joint'
+JOINT_NAMES = (THETA_JOINT, PHI_JOINT)
