@@ -104,6 +104,16 @@ def _executor(kind: str, context: Context):
     return EventsExecutor(context=context)
 
 
+def _process_values(argv, name: str) -> dict:
+    """The process parameters the command line gives the process's node ``name``."""
+    from elbow_common.parameter_files import node_identity, node_overrides
+    from elbow_common.params import overlay
+    names = {p.name for p in process_params()}
+    node, namespace = node_identity(argv, name)
+    given = {k: o.value for k, o in node_overrides(argv, node, namespace).items() if k in names}
+    return overlay(process_params(), given, 'process parameters')
+
+
 def _startup_problem(argv) -> str | None:
     problem = check_parameter_files(argv)
     if problem:
@@ -150,6 +160,7 @@ def _run(factories, argv, composed: bool) -> int:
     current = label  # the node being built, to name it in a start-up error
     try:
         try:
+            realtime.check_scheduling(_process_values(argv, label))  # before any node runs
             if composed:
                 nodes.append(_ContainerNode())
             for factory in factories:
@@ -157,7 +168,6 @@ def _run(factories, argv, composed: bool) -> int:
                 nodes.append(factory(standalone=False) if composed else factory())
             current = label
             process = nodes[0].params
-            realtime.check_scheduling(process)
         except (ConfigError, OSError, ValueError) as exc:
             print(f'{current}: error: {exc}', file=sys.stderr)
             return 2

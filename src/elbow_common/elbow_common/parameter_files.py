@@ -118,19 +118,17 @@ def ros_arguments(argv) -> list[tuple[str, str]]:
 
 def node_identity(argv, name: str, namespace: str = '/') -> tuple[str, str]:
     """(name, namespace) of a node created as ``name`` in ``namespace`` after the
-    ``-r __node:=`` / ``-r __ns:=`` remappings of ``argv`` (also ``<node>:__node:=``)."""
+    ``-r __node:=`` / ``-r __ns:=`` remappings of ``argv`` (also ``<node>:__node:=``): as
+    in rcl, the first rule that applies to the node wins."""
+    found: dict[str, str] = {}
     for flag, value in ros_arguments(argv):
         if flag != '-r' or ':=' not in value:
             continue
         source, target = value.split(':=', 1)
         selector, _, key = source.rpartition(':')
-        if selector and selector != name:
-            continue
-        if key == '__node':
-            name = target
-        elif key == '__ns':
-            namespace = target
-    return name, namespace
+        if key in ('__node', '__ns') and key not in found and selector in ('', name):
+            found[key] = target
+    return found.get('__node', name), found.get('__ns', namespace)
 
 
 def check_parameter_files(argv) -> str | None:

@@ -1,0 +1,29 @@
+"""A minimal elbow node for elbow_common's process-level tests (run as a script)."""
+
+import sys
+
+from elbow_common.node_main import ElbowNode, run
+from elbow_common.params import Param
+
+PARAMS = [
+    Param('gain', 1.5, 'a float', (0.0, 10.0)),
+    Param('count', 3, 'an integer', (0, 10)),
+    Param('mode', 'a', 'a choice', choices=('a', 'b')),
+    Param('limit_s', 0.05, 'a safety limit', (0.001, 0.1), tighten_only=True),
+    Param('rate_hz', 100.0, 'read-only', (1.0, 1000.0), read_only=True),
+]
+
+
+class ProbeNode(ElbowNode):
+    node_name = 'fk_node'  # a graph name, so shared parameter files with fk_node sections apply
+
+    def __init__(self, *, standalone: bool = True, **node_options):
+        super().__init__(self.node_name, PARAMS, standalone=standalone, **node_options)
+        self.get_logger().info(f'probe up: gain={self.params["gain"]!r} count={self.params["count"]!r}')
+
+    def close(self):
+        print('probe closing', flush=True)
+
+
+if __name__ == '__main__':
+    raise SystemExit(run(ProbeNode, sys.argv))

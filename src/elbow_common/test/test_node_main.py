@@ -1,0 +1,62 @@
+"""The one main loop: start-up problems end the process with one line and status 2; SIGINT
+ends it with status 0 after each node's close()."""
+
+import re
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PROBE = Path(__file__).with_name('probe_node.py')
+ROS_LOG = re.compile(r'^\[(DEBUG|INFO|WARN|ERROR|FATAL)\] \[\d+\.\d+\] ')
+
+
+def run_probe(*ros_args, timeout=60):
+    return subprocess.run([sys.executable, str(PROBE), '--ros-args', *ros_args],
+                          capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+
+
+def one_clear_line(proc, *words):
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert 'Traceback' not in proc.stderr and len(lines) == 1, proc.stderr
+    assert lines[0].startswith('fk_node: error: ') and not ROS_LOG.match(lines[0]), lines[0]
+    for word in words:
+        assert word in lines[0], (word, lines[0])
+
+
+def test_a_typo_on_the_command_line(tmp_path):
+    one_clear_line(run_probe('-p', 'gian:=2.0'), 'has no parameter gian', 'did you mean gain?')
+
+
+def test_a_section_for_no_node_of_the_graph(tmp_path):
+    path = tmp_path / 'typo.yaml'
+    path.write_text('controler_node:\n  ros__parameters:\n    kp: 5.0\n')
+    one_clear_line(run_probe('--params-file', str(path)), str(path), "'controler_node'",
+                   'did you mean controller_node?')
+
+
+@pytest.mark.parametrize('content, words', [(None, 'cannot read'), ('a: [1\n', 'not valid YAML')])
+def test_unreadable_parameter_files(tmp_path, content, words):
+    path = tmp_path / 'p.yaml'
+    if content is not None:
+        path.write_text(content)
+    one_clear_line(run_probe('--params-file', str(path)), str(path), words)
+
+
+def test_sigint_ends_cleanly_after_close():
+    proc = subprocess.Popen([sys.executable, str(PROBE)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        for line in proc.stderr:
+            if 'probe up' in line:
+                break
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert 'probe closing' in out

@@ -1,0 +1,111 @@
+"""SourceGuard: one publisher per stream, judged by GID, with its own stamp history."""
+
+from elbow_common.sources import Publisher, SourceGuard
+from elbow_common.stamps import StampGuard
+
+GENUINE, ROGUE, RESTARTED = b'\x01' * 16, b'\x02' * 16, b'\x03' * 16
+NOW = 1_800_000_000.0
+
+
+class Graph:
+    """The publishers the guard sees on the topic."""
+
+    def __init__(self, *publishers):
+        self.publishers = list(publishers)
+
+    def __call__(self):
+        return list(self.publishers)
+
+
+def stamp(t):
+    sec = int(t)
+    return sec, int(round((t - sec) * 1e9))
+
+
+def admit(guard, source, t, mono=0.0):
+    return guard.admit(source, *stamp(t), t, mono)
+
+
+def test_the_first_source_is_expected_and_a_second_one_is_a_conflict_naming_both():
+    graph = Graph(Publisher(GENUINE, '/plant_sim_node'))
+    guard = SourceGuard('piston_lengths', StampGuard(0.2, 0.01), graph)
+    assert admit(guard, GENUINE, NOW) is None
+    graph.publishers.append(Publisher(ROGUE, '/rogue'))
+    assert admit(guard, ROGUE, NOW + 0.001) == 'second_source'
+    assert admit(guard, GENUINE, NOW + 0.002) == 'source_conflict'  # every sample refused now
+    text = guard.describe_conflict()
+    assert '/plant_sim_node' in text and '/rogue' in text and '2 sources' in text
+
+
+def test_a_name_is_no_identity_two_nodes_of_one_name_look_like_a_second_graph():
+    graph = Graph(Publisher(GENUINE, '/controller_node'), Publisher(ROGUE, '/controller_node'))
+    guard = SourceGuard('duty_cycles', StampGuard(0.2, 0.01), graph)
+    assert admit(guard, GENUINE, NOW) is None
+    assert admit(guard, ROGUE, NOW + 0.001) == 'second_source'
+    assert 'a second graph on this ROS domain' in guard.describe_conflict()
+
+
+def test_a_rogue_stamped_ahead_cannot_make_the_genuine_samples_out_of_order():
+    graph = Graph(Publisher(GENUINE, '/a'), Publisher(ROGUE, '/b'))
+    guard = SourceGuard('elbow_angles', StampGuard(0.2, 0.01), graph, auto_clear_s=1.0)
+    assert admit(guard, GENUINE, NOW) is None
+    assert admit(guard, ROGUE, NOW + 0.006) == 'second_source'
+    graph.publishers = [Publisher(GENUINE, '/a')]
+    guard.refresh(1.0)  # the rogue was last heard at monotonic 0: 1 s ago
+    assert guard.conflict is None and guard.expected == GENUINE
+    assert admit(guard, GENUINE, NOW + 0.003, 1.0) is None  # judged on its own history only
+
+
+def test_a_sensor_conflict_clears_only_when_one_publisher_is_left_and_heard_alone():
+    graph = Graph(Publisher(GENUINE, '/a'), Publisher(ROGUE, '/b'))
+    guard = SourceGuard('piston_lengths', StampGuard(0.2, 0.01), graph, auto_clear_s=1.0)
+    admit(guard, GENUINE, NOW, 0.0)
+    admit(guard, ROGUE, NOW + 0.001, 0.0)
+    guard.refresh(5.0)
+    assert guard.conflict is not None  # both still on the graph
+    admit(guard, ROGUE, NOW + 5.0, 5.0)
+    graph.publishers = [Publisher(GENUINE, '/a')]
+    guard.refresh(5.5)
+    assert guard.conflict is not None  # the rogue was heard 0.5 s ago
+    guard.refresh(6.0)
+    assert guard.conflict is None and guard.expected == GENUINE
+
+
+def test_a_command_conflict_needs_a_reset_refused_while_two_remain():
+    graph = Graph(Publisher(GENUINE, '/controller_node'), Publisher(ROGUE, '/x'))
+    guard = SourceGuard('duty_cycles', StampGuard(0.2, 0.01), graph)
+    admit(guard, GENUINE, NOW)
+    admit(guard, ROGUE, NOW + 0.001)
+    guard.refresh(100.0)
+    assert guard.conflict is not None  # no auto-clear for commands
+    assert 'still' in guard.reset()
+    graph.publishers = [Publisher(GENUINE, '/controller_node')]
+    assert guard.reset() is None and guard.conflict is None
+    assert admit(guard, GENUINE, NOW + 0.01) is None
+
+
+def test_a_restarted_source_takes_over_once_the_old_one_left_the_graph():
+    graph = Graph(Publisher(GENUINE, '/plant_sim_node'))
+    guard = SourceGuard('piston_lengths', StampGuard(0.2, 0.01), graph, auto_clear_s=1.0)
+    assert admit(guard, GENUINE, NOW) is None
+    graph.publishers = [Publisher(RESTARTED, '/plant_sim_node')]
+    assert admit(guard, RESTARTED, NOW - 0.05) is None  # fresh history: an older stamp is fine
+    assert guard.expected == RESTARTED and guard.conflict is None
+
+
+def test_an_expected_source_that_left_is_forgotten_at_refresh():
+    graph = Graph(Publisher(GENUINE, '/a'))
+    guard = SourceGuard('x', StampGuard(0.2, 0.01), graph)
+    admit(guard, GENUINE, NOW)
+    graph.publishers = []
+    guard.refresh(1.0)
+    assert guard.expected is None
+
+
+def test_stamp_limits_follow_changes_for_the_current_source():
+    graph = Graph(Publisher(GENUINE, '/a'))
+    guard = SourceGuard('x', StampGuard(0.2, 0.01), graph)
+    assert guard.admit(GENUINE, *stamp(NOW), NOW + 0.1, 0.0) is None  # 0.1 s old: fine at 0.2
+    guard.set_stamp_limits(0.05, 0.0)
+    assert guard.admit(GENUINE, *stamp(NOW + 0.01), NOW + 0.11, 0.0) == 'stamp_too_old'
+    assert guard.admit(GENUINE, *stamp(NOW + 0.2), NOW + 0.2 - 1e-3, 0.0) == 'stamp_from_future'
