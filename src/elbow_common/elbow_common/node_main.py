@@ -34,6 +34,38 @@ from elbow_common.parameter_files import check_parameter_files, unknown_sections
 _ARGS: dict[int, list[str]] = {}
 
 
+class StopSignals:
+    """While active, SIGINT/SIGTERM (and any of ``signals``) are only counted: the loop that
+    holds it polls ``count`` and ends in its own time (after its nodes' last words).
+    Used by every elbow main loop: the nodes', the tools', the launcher's. Outside the main
+    thread (where Python cannot install handlers) it does nothing."""
+
+    def __init__(self, signals=(signal.SIGINT, signal.SIGTERM), on_signal=None):
+        self.signals = tuple(signals)
+        self.count = 0
+        self._on_signal = on_signal
+        self._previous = {}
+
+    def _handler(self, signum, _frame):
+        self.count += 1  # only plain assignments here: the loop polls
+        if self._on_signal is not None:
+            self._on_signal(self.count)
+
+    def __bool__(self) -> bool:
+        return self.count > 0
+
+    def __enter__(self) -> 'StopSignals':
+        import threading
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {s: signal.signal(s, self._handler) for s in self.signals}
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+
 def process_params() -> list[Param]:
     """Parameters of a process, not of one node: declared by a node running alone, or by
     the container for all the nodes it holds."""
@@ -152,9 +184,7 @@ def _run(factories, argv, composed: bool) -> int:
     if problem is not None:
         print(f'{label}: error: {problem}', file=sys.stderr)
         return 2
-    stop: list[int] = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: stop.append(signum))
+    stop = StopSignals().__enter__()  # held until the process ends
     nodes: list[ElbowNode] = []
     scheduling = None
     current = label  # the node being built, to name it in a start-up error

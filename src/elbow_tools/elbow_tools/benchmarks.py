@@ -137,48 +137,25 @@ def realtime_refused() -> str | None:
 
 
 # ------------------------------------------------------------------------------ observer
-class Observer:
-    """The benchmark's own rclpy node: /controller_state stamps (raw, no deserialisation)
-    and /diagnostics, spun on a background thread."""
+class LoopWatch:
+    """The benchmark's view of the graph: an ``Observer`` on the EventsExecutor (a fraction
+    of SingleThreadedExecutor's CPU per message: the 1 kHz /controller_state must not load
+    the machine it measures) and the header stamps of /controller_state, taken raw."""
 
-    def __init__(self, executor: str = 'events'):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
+    def __init__(self):
         from elbow_msgs.msg import ControllerState
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from elbow_common.dds import use_dds_profile
-        self.rclpy = rclpy
-        use_dds_profile()
-        rclpy.init()
-        self.node = rclpy.create_node('elbow_bench')
-        self._lock = threading.Lock()
+        from elbow_tools.observer import Observer
+        self.obs = Observer('elbow_bench', executor='events')
+        self.node = self.obs.node
         self.recording = False
         self.stamps: list[int] = []  # header stamp [ns] of each control cycle seen
         self.arrivals: list[int] = []  # our receive time [ns], same index
-        self.diagnostics: list[tuple[float, str, dict]] = []  # (monotonic, node, values)
         self._unpack = struct.Struct('<iI').unpack_from
         self.node.create_subscription(ControllerState, '/controller_state', self._on_state,
                                       QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
                                       raw=True)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 100)
-        # EventsExecutor: a fraction of SingleThreadedExecutor's CPU per message (the 1 kHz
-        # /controller_state must not load the machine it measures). Its spin() keeps the GIL,
-        # so it spins in short slices and the main thread runs in between.
-        if executor == 'events':
-            from rclpy.experimental import EventsExecutor
-            self.executor = EventsExecutor()
-        else:
-            self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop.is_set() and self.rclpy.ok():
-            self.executor.spin_once(timeout_sec=0.02)
 
     def _on_state(self, raw: bytes):
         if self.recording:
@@ -186,39 +163,24 @@ class Observer:
             self.stamps.append(sec * 1_000_000_000 + nsec)
             self.arrivals.append(time.time_ns())
 
-    def _on_diagnostics(self, msg):
-        now = time.monotonic()
-        with self._lock:
-            for status in msg.status:
-                self.diagnostics.append((now, status.name, {kv.key: kv.value for kv in status.values}))
-
     def reset(self):
         self.recording = False
-        with self._lock:
-            self.stamps, self.arrivals, self.diagnostics = [], [], []
+        self.stamps, self.arrivals = [], []
+        self.obs.diagnostics.clear()
 
     def diagnostics_of(self, name: str, since: float = -math.inf, until: float = math.inf):
-        with self._lock:
-            return [(t, v) for t, n, v in self.diagnostics if n == name and since <= t <= until]
+        """(arrival [s, time.time()], values) of ``name``'s reports."""
+        return self.obs.diagnostics.values_of(name, since, until)
 
-    def wait_for(self, predicate, timeout: float, what: str, graph=None, step: float = 0.05):
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if graph is not None and graph.early_exits:
-                raise RuntimeError(f'{what}: node(s) exited early: {graph.early_exits}')
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'{what}: not within {timeout:.0f} s')
-            time.sleep(step)
+    def wait_for(self, predicate, timeout: float, what: str, graph=None):
+        self.obs.wait_until(predicate, timeout, what, abort=lambda: (
+            f'node(s) exited early: {graph.early_exits}' if graph is not None and graph.early_exits else None))
 
     def publishers(self, topic: str) -> int:
         return self.node.count_publishers(topic)
 
     def close(self):
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self.rclpy.try_shutdown()
+        self.obs.close()
 
 
 # ------------------------------------------------------------------------------ one graph run
@@ -306,7 +268,7 @@ def variant_env(args, variant: str) -> dict | None:
     return env
 
 
-def run_graph_config(obs: Observer, executor: str, reliability: str, args, log,
+def run_graph_config(obs: LoopWatch, executor: str, reliability: str, args, log,
                      variant: str = '') -> dict:
     from elbow_bringup import graph as graph_mod
     from elbow_common.parameter_files import parse_parameter_value
@@ -347,17 +309,17 @@ def run_graph_config(obs: Observer, executor: str, reliability: str, args, log,
         own0 = proc_cpu_seconds(os.getpid())
         busy0, total0 = machine_cpu()
         load0 = load_average()
-        t0 = time.monotonic()
+        t0 = time.time()
         plant_before = obs.diagnostics_of('plant_sim_node')
         fk_before = obs.diagnostics_of('fk_node')
         obs.recording = True
         deadline = t0 + args.duration
-        while time.monotonic() < deadline:
+        while time.time() < deadline:
             if graph.early_exits:
                 raise RuntimeError(f'node(s) exited early: {graph.early_exits}')
-            time.sleep(min(0.1, max(0.0, deadline - time.monotonic())))
+            time.sleep(min(0.1, max(0.0, deadline - time.time())))
         obs.recording = False
-        t1 = time.monotonic()
+        t1 = time.time()
         cpu1 = {name: proc_cpu_seconds(pid) for name, pid in pids.items()}
         own1 = proc_cpu_seconds(os.getpid())
         busy1, total1 = machine_cpu()
@@ -691,11 +653,9 @@ def parse_args(argv=None):
     ap.add_argument('--callback-cycles', type=int, default=5000,
                     help='cycles of the in-process callback benchmark (0 = skip)')
     ap.add_argument('--no-callbacks', action='store_true', help='skip the in-process callback benchmark')
-    ap.add_argument('--rate', type=float, default=None, help='sensor rate [Hz] (default: plant.yaml)')
+    ap.add_argument('--rate', type=float, default=None, help='sensor rate [Hz] (default: the driver\'s sensor_rate_hz)')
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                     help='extra parameter override for every graph run (repeatable; NODE = * sets it on every node)')
-    ap.add_argument('--observer-executor', choices=EXECUTORS, default='events',
-                    help="executor of the benchmark's own observer node (default events: least CPU)")
     ap.add_argument('--json', metavar='PATH', help='also write every figure as JSON')
     ap.add_argument('--variant', action='append', default=[], metavar='NAME:KEY=VALUE[,KEY=VALUE]',
                     help='extra environment (KEY=VALUE) or parameters (NODE.PARAM=VALUE, NODE = * for '
@@ -755,7 +715,7 @@ def main(argv=None) -> int:
     graph_runs: dict[str, list] = {}
     pp_runs: dict[str, list] = {}
     failures: list[str] = []
-    obs = Observer(args.observer_executor)
+    obs = LoopWatch()
     try:
         for round_ in range(args.repeats):
             order = args.config_list if round_ % 2 == 0 else list(reversed(args.config_list))

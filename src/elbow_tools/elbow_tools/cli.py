@@ -24,7 +24,6 @@ import math
 import os
 import re
 import shlex
-import signal
 import sys
 import time
 from functools import lru_cache
@@ -235,37 +234,28 @@ def _launch(args) -> int:
 # --------------------------------------------------------------------------------------
 
 class _Session:
-    """rclpy context + one hidden node, with our own SIGINT/SIGTERM handling."""
+    """An ``Observer`` for one command, stopped by Ctrl-C/SIGTERM (``StopSignals``)."""
 
     def __init__(self, role: str):
-        import rclpy
-        from rclpy.signals import SignalHandlerOptions
-        self.rclpy = rclpy
-        self.stop = False
-        from elbow_common.dds import use_dds_profile
-        self.context = rclpy.Context()
-        use_dds_profile()
-        rclpy.init(args=['elbow'], context=self.context,
-                   signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(f'_elbow_{role}_{os.getpid()}', context=self.context,
-                                      start_parameter_services=False, enable_rosout=False)
-        from rclpy.executors import SingleThreadedExecutor
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        from elbow_common.node_main import StopSignals
+        from elbow_tools.observer import Observer
+        self.observer = Observer(f'_elbow_{role}', diagnostics=False, rosout=False)
+        self.node = self.observer.node
+        self._signals = StopSignals().__enter__()
 
-    def _on_signal(self, *_):
-        self.stop = True
+    @property
+    def stop(self) -> bool:
+        return bool(self._signals)
 
-    def spin_until(self, done, deadline: float | None, step: float = 0.1) -> bool:
-        """Spin until ``done()`` (True), a signal or ``deadline`` (monotonic; False)."""
+    def spin_until(self, done, deadline: float | None, step: float = 0.05) -> bool:
+        """Until ``done()`` (True), a signal or ``deadline`` (monotonic; False)."""
         while not self.stop:
             if done():
                 return True
             remaining = None if deadline is None else deadline - time.monotonic()
             if remaining is not None and remaining <= 0:
                 return False
-            self.executor.spin_once(timeout_sec=step if remaining is None else min(step, remaining))
+            time.sleep(step if remaining is None else min(step, remaining))
         return done()
 
     def topic_types(self, topic: str) -> list[str]:
@@ -288,11 +278,8 @@ class _Session:
         return types[0]
 
     def close(self):
-        for s, handler in self._previous.items():
-            signal.signal(s, handler)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.context)
+        self._signals.__exit__()
+        self.observer.close()
 
     def __enter__(self):
         return self

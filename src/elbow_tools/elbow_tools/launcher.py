@@ -409,20 +409,13 @@ def run_graph(specs: Sequence[ProcessSpec], *, run_time: float = 0.0, keep_going
     child stopped cleanly on SIGINT (status 0 or killed by that SIGINT), else 1.
     A second Ctrl-C skips the SIGINT grace period (SIGTERM at once); a third SIGKILLs.
     """
+    from elbow_common.node_main import StopSignals
     graph = graph or LaunchedGraph()
-    presses = [0]
-
-    def on_signal(signum, _frame):
-        # Only plain assignments here: the loop below polls (0.1 s), no locks are taken.
-        presses[0] += 1
-        if presses[0] > 1:
-            graph.hurry()
-
-    # Signal handlers can only be set from the main thread; elsewhere the caller stops us.
-    previous = ({s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-                if threading.current_thread() is threading.main_thread() else {})
+    # a second Ctrl-C skips the current grace period (LaunchedGraph.hurry)
+    presses = StopSignals((signal.SIGINT, signal.SIGTERM, signal.SIGHUP),
+                          on_signal=lambda count: graph.hurry() if count > 1 else None)
     reason = ''
-    try:
+    with presses:
         try:
             graph.start(specs)
             for name, argv in extra:
@@ -443,7 +436,7 @@ def run_graph(specs: Sequence[ProcessSpec], *, run_time: float = 0.0, keep_going
                     graph._report(f'{name} exited early ({describe_returncode(code)})'
                                   + ('' if keep_going else '; shutting the others down '
                                      '(--keep-going to keep them running)'))
-            if presses[0]:
+            if presses:
                 reason = 'signal'
                 break
             if graph.early_exits and not keep_going:
@@ -459,9 +452,6 @@ def run_graph(specs: Sequence[ProcessSpec], *, run_time: float = 0.0, keep_going
                 break
             graph.changed.wait(0.1 if remaining is None else min(remaining, 0.1))
         codes = graph.stop()
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     failures = []
     for name, code in codes.items():
         if name in graph.early_exits:

@@ -82,10 +82,7 @@ def overrides(args) -> dict[str, dict]:
 
 
 def run(args) -> dict:
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    from elbow_tools.graph_probe import call_trigger, wait_for_topics
+    from elbow_tools.observer import Observer
     from elbow_tools.recorder import McapRecorder, read_mcap
     from elbow_common.params import overlay
     from elbow_control import references
@@ -102,32 +99,24 @@ def run(args) -> dict:
                                                  {**extra['reference_node'], 'profile': args.profile}))
     run_time = args.run_time or (profile.duration + 2.0 if math.isfinite(profile.duration) else 10.0)
 
-    # A context of its own: the job may run inside a process that already uses rclpy.
-    from elbow_common.dds import use_dds_profile
-    context = rclpy.Context()
-    use_dds_profile()  # the job's recorder too (and the nodes, which inherit it)
-    rclpy.init(context=context)
-    node = rclpy.create_node('elbow_job', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    # An observer of its own (own context): the job may run inside a process that uses rclpy.
+    obs = Observer('elbow_job')
     mcap_path = out / 'run.mcap'
-    recorder = None if args.no_record else McapRecorder(node, RECORDED, mcap_path)
+    recorder = None if args.no_record else McapRecorder(obs.node, RECORDED, mcap_path)
     graph = LaunchedGraph(echo=not args.quiet)
     codes: dict = {}
     t_start = math.nan
     try:
         # reference_node holds the profile's t = 0 value until ~/start (start: on_request)
         graph.start(specs)
-        wait_for_topics(node, {'/' + Topics.PISTON_LENGTHS: (1, 1), '/' + Topics.MEASURED_ANGLES: (1, 1),
-                               '/' + Topics.DUTY_CYCLES: (1, 1), '/' + Topics.REFERENCE_ANGLES: (1, 1)},
-                        timeout=30.0)
-        wait_for_running(node, timeout=30.0)
+        obs.wait_for_topics({'/' + Topics.PISTON_LENGTHS: (1, 1), '/' + Topics.MEASURED_ANGLES: (1, 1),
+                             '/' + Topics.DUTY_CYCLES: (1, 1), '/' + Topics.REFERENCE_ANGLES: (1, 1)},
+                            timeout=30.0)
+        wait_for_running(obs.node, timeout=30.0)
         # The arm has been brought to the profile's t = 0 pose; start the profile now,
         # so the recording holds all of it whatever discovery took.
         time.sleep(SETTLE_S)
-        reply = call_trigger(node, '/reference_node/start')
+        reply = obs.call_trigger('/reference_node/start')
         if not reply.success:
             raise RuntimeError(f'reference_node did not start its profile: {reply.message}')
         t_start = parse_start_message(reply.message)
@@ -142,9 +131,7 @@ def run(args) -> dict:
         codes = graph.stop()
         if recorder is not None:
             recorder.close()
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        obs.close()
 
     summary = {'profile': args.profile, 'run_time_s': run_time, 'profile_start_stamp_s': t_start,
                'exit_codes': {n: c for n, c in codes.items()}}
