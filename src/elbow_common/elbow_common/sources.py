@@ -9,8 +9,12 @@ rule for one stream:
 * A source is the DDS publisher's GID (the writer's endpoint identifier, carried with every
   sample). A node name is only a label for messages: any node can take any name.
 * The first source heard becomes the expected one. A sample from another source while the
-  expected one is still on the graph is a conflict: from then on every sample is refused
-  (the consumer fails safe: valves closed) until the conflict is resolved.
+  expected one is live (heard within ``live_window_s``) is a conflict: from then on every
+  sample is refused (the consumer fails safe: valves closed) until the conflict is resolved.
+* A sample from another source while the expected one is silent but still on the graph is
+  refused without a latch: a restarted node (a new GID) waits until its dead predecessor's
+  endpoints have left the graph (the nodes' DDS lease: 2 s), then takes over. Should the
+  silent one speak again meanwhile, both are heard: a conflict.
 * A conflict is resolved when only one publisher is left on the graph and
   - for a command or reference stream: a deliberate ``reset()`` (the node's ~/reset), which
     is refused while the conflict is still present;
@@ -27,6 +31,7 @@ publisher on the topic), and only on rare events: a new source, a ``refresh``, a
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -58,13 +63,20 @@ def short_gid(gid: bytes) -> str:
 class SourceGuard:
     """The single-source rule for one stream (see the module docstring)."""
 
+    #: how long a graph reading is reused while a newcomer waits for its predecessor to leave
+    GRAPH_READ_PERIOD_S = 0.1
+
     def __init__(self, stream: str, stamps: StampGuard,
-                 publishers: Callable[[], Sequence[Publisher]], *, auto_clear_s: float | None = None):
+                 publishers: Callable[[], Sequence[Publisher]], *, auto_clear_s: float | None = None,
+                 live_window_s: float = 0.05):
         self.stream = stream
         self._limits = stamps
         self._publishers = publishers
         self.auto_clear_s = auto_clear_s
+        self.live_window_s = float(live_window_s)
         self.expected: bytes | None = None
+        self._expected_heard = -math.inf
+        self._graph_read: tuple[float, set[bytes]] = (-math.inf, set())
         self._stamps = self._fresh_stamps()
         self.conflict: Conflict | None = None
         self._names: dict[bytes, str] = {}
@@ -81,35 +93,48 @@ class SourceGuard:
               now_mono: float, advance: bool = True) -> str | None:
         """None if the sample may be used, else the reason it is refused:
         second_source (this sample started a conflict), source_conflict (a conflict is
-        latched), or a stamp reason of the source's own history. ``advance=False`` checks
-        the stamp without making it the newest (see ``StampGuard.check``)."""
+        latched), previous_source_present (a newcomer waiting for its silent predecessor to
+        leave the graph), or a stamp reason of the source's own history. ``advance=False``
+        checks the stamp without making it the newest (see ``StampGuard.check``)."""
         if self.conflict is not None:
             self.conflict.heard[source] = now_mono
             return 'source_conflict'
         if source != self.expected:
-            if self.expected is not None and self._present(self.expected):
-                self.conflict = Conflict({self.expected: now_mono, source: now_mono}, now_mono)
+            if self.expected is not None and now_mono - self._expected_heard <= self.live_window_s:
+                self.conflict = Conflict({self.expected: self._expected_heard, source: now_mono},
+                                         now_mono)
+                self._read_graph(now_mono)  # the names of both, for the diagnostic
                 return 'second_source'
+            if self.expected is not None and self._present(self.expected, now_mono):
+                return 'previous_source_present'
             self._take_over(source)
+        self._expected_heard = now_mono
         return self._stamps.check(sec, nanosec, now_stamp, advance)
 
     def _take_over(self, source: bytes) -> None:
         self.expected = source
+        self._expected_heard = -math.inf
         self._stamps = self._fresh_stamps()
 
-    def _present(self, gid: bytes) -> bool:
+    def _read_graph(self, now_mono: float) -> set[bytes]:
         publishers = self._publishers()
         self._names.update({p.gid: p.node for p in publishers})
-        return any(p.gid == gid for p in publishers)
+        gids = {p.gid for p in publishers}
+        self._graph_read = (now_mono, gids)
+        return gids
+
+    def _present(self, gid: bytes, now_mono: float) -> bool:
+        read_at, gids = self._graph_read
+        if now_mono - read_at >= self.GRAPH_READ_PERIOD_S:
+            gids = self._read_graph(now_mono)
+        return gid in gids
 
     # ---------------------------------------------------------------- graph events
     def refresh(self, now_mono: float) -> None:
         """Re-read the graph (call it at a low rate, e.g. with diagnostics): clears a sensor
         stream's conflict once it has been gone long enough, forgets an expected source
         that left the graph."""
-        publishers = self._publishers()
-        self._names.update({p.gid: p.node for p in publishers})
-        gids = {p.gid for p in publishers}
+        gids = self._read_graph(now_mono)
         if self.conflict is None:
             if self.expected is not None and self.expected not in gids:
                 self.expected = None  # it left: the next source takes over, stamps fresh

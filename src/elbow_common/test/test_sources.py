@@ -89,7 +89,7 @@ def test_a_restarted_source_takes_over_once_the_old_one_left_the_graph():
     guard = SourceGuard('piston_lengths', StampGuard(0.2, 0.01), graph, auto_clear_s=1.0)
     assert admit(guard, GENUINE, NOW) is None
     graph.publishers = [Publisher(RESTARTED, '/plant_sim_node')]
-    assert admit(guard, RESTARTED, NOW - 0.05) is None  # fresh history: an older stamp is fine
+    assert admit(guard, RESTARTED, NOW - 0.05, mono=1.0) is None  # fresh history: an older stamp is fine
     assert guard.expected == RESTARTED and guard.conflict is None
 
 
@@ -109,3 +109,26 @@ def test_stamp_limits_follow_changes_for_the_current_source():
     guard.set_stamp_limits(0.05, 0.0)
     assert guard.admit(GENUINE, *stamp(NOW + 0.01), NOW + 0.11, 0.0) == 'stamp_too_old'
     assert guard.admit(GENUINE, *stamp(NOW + 0.2), NOW + 0.2 - 1e-3, 0.0) == 'stamp_from_future'
+
+
+def test_a_newcomer_waits_while_its_silent_predecessor_is_still_on_the_graph():
+    graph = Graph(Publisher(GENUINE, '/controller_node'), Publisher(RESTARTED, '/controller_node'))
+    guard = SourceGuard('duty_cycles', StampGuard(0.2, 0.01), graph, live_window_s=0.05)
+    assert admit(guard, GENUINE, NOW, mono=0.0) is None
+    # the old controller died (silent for 1 s, its endpoints not yet gone): no latch, a wait
+    assert admit(guard, RESTARTED, NOW + 1.0, mono=1.0) == 'previous_source_present'
+    assert guard.conflict is None
+    graph.publishers = [Publisher(RESTARTED, '/controller_node')]
+    assert admit(guard, RESTARTED, NOW + 1.05, mono=1.05) == 'previous_source_present'  # read 50 ms ago
+    assert admit(guard, RESTARTED, NOW + 1.2, mono=1.2) is None  # graph re-read: the old one left
+    assert guard.expected == RESTARTED
+
+
+def test_a_stalled_source_speaking_again_after_a_newcomer_makes_a_conflict():
+    graph = Graph(Publisher(GENUINE, '/a'), Publisher(ROGUE, '/b'))
+    guard = SourceGuard('duty_cycles', StampGuard(0.2, 0.01), graph, live_window_s=0.05)
+    assert admit(guard, GENUINE, NOW, mono=0.0) is None
+    assert admit(guard, ROGUE, NOW + 0.5, mono=0.5) == 'previous_source_present'
+    assert admit(guard, GENUINE, NOW + 0.6, mono=0.6) is None  # the stalled one is back
+    assert admit(guard, ROGUE, NOW + 0.61, mono=0.61) == 'second_source'
+    assert guard.conflict is not None

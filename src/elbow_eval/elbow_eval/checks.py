@@ -1,13 +1,11 @@
-"""The checks of the closed-loop system test, shared by its two forms:
-
-* tests/test_system.py: pytest, through the project's own launcher (what CI runs);
-* tests/launch/test_elbow_graph.launch.py: launch_testing, for `launch_test` on a
-  ROS 2 distribution install.
+"""The checks of a closed-loop run, shared by the system test (tests/test_system.py, through
+the project's own launcher), the launch tests (elbow_bringup/test/*.launch.py, under the
+real launch_test) and the main job's summary.
 
 Thresholds, on the paper's trapezoids (Fig. 12) with the shipped gains:
 * steady-state error < 0.1 deg per angle: the target of the issue; the offline loop
   reaches it with margin (docs/tuning.md), and FK refinement keeps the network's
-  error (up to 0.37 deg alone) out of the measurement;
+  error (0.23 deg worst alone on the 1-degree grid) out of the measurement;
 * RMS error during motion < 1 deg: the target of the issue;
 * duty cycles inside [-1, 1] and rods inside their stroke: hard safety limits.
 """
@@ -20,7 +18,7 @@ import numpy as np
 
 STEADY_STATE_MAX_DEG = 0.1
 RMS_MOTION_MAX_DEG = 1.0
-STROKE_M = (-0.007, 0.071)  # plant.yaml stroke_min_m / stroke_max_m
+STROKE_M = (-0.007, 0.071)  # the shipped plant's stroke_min_m / stroke_max_m (a test keeps them equal)
 
 
 def check_tracking(metrics: dict) -> list[str]:
