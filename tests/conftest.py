@@ -23,3 +23,19 @@ def launched():
     graph = LaunchedGraph(echo=False)
     yield graph
     graph.stop()
+
+
+@pytest.fixture(scope='module')
+def _module_watch(observer):
+    # one set of subscriptions per module: destroying them while the observer spins races
+    # rclpy's executor (see harness.Watch)
+    from elbow_integration_tests.harness import Watch
+    return Watch(observer)
+
+
+@pytest.fixture
+def watch(_module_watch, launched):
+    """The graph's topics as recorded by the observer, for one test's graph."""
+    _module_watch.reset(launched)
+    yield _module_watch
+    _module_watch.reset()

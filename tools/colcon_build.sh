@@ -8,6 +8,6 @@ export AMENT_PREFIX_PATH="$VIRTUAL_ENV" _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
 libs="$VIRTUAL_ENV/lib"
 for d in "$VIRTUAL_ENV"/lib/python3.11/site-packages/ros_*.libs; do libs="$libs:$d"; done
 export LD_LIBRARY_PATH="$libs${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
-exec colcon --log-base log build --base-paths src --build-base build --install-base install \
+exec colcon --log-base log build --base-paths src tests --build-base build --install-base install \
   --event-handlers console_cohesion- summary+ \
-  --cmake-args -DPython3_EXECUTABLE="$VIRTUAL_ENV/bin/python" -DBUILD_TESTING=OFF
+  --cmake-args -DPython3_EXECUTABLE="$VIRTUAL_ENV/bin/python" -DBUILD_TESTING=ON
