@@ -1,11 +1,13 @@
-"""Graph tests: every session on its own ROS domain, localhost discovery, the nodes' DDS
-profile (elbow_common.testing.isolate_dds); children inherit all three."""
+"""Graph tests: every test here is of the graph tier (real processes over DDS) unless it
+is a timing threshold (elbow_common.pytest_plugin). DDS isolation comes with the plugin."""
 
 import pytest
 
-from elbow_common.testing import isolate_dds
 
-isolate_dds()
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if not item.get_closest_marker('timing'):
+            item.add_marker(pytest.mark.graph)
 
 
 @pytest.fixture(scope='session')

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from elbow_control.launcher import find_executable
+from elbow_tools.launcher import find_executable
 
 MAKE_KEYSTORE = Path(__file__).resolve().parent / 'fixtures' / 'make_keystore.sh'
 

@@ -1,26 +1,31 @@
-"""System test: the four nodes as separate processes over Fast DDS track the paper's
-trapezoids (the main job, `make run`, run into a temporary directory)."""
+"""System test: the main job (`make run`) in each deployment tracks the paper's trapezoids:
+the four nodes over Fast DDS, as separate processes, or composed."""
 
 import json
 
 import numpy as np
 import pytest
 
-from system_checks import check_duty, check_stroke, check_tracking
+from elbow_eval.checks import check_duty, check_stroke, check_tracking
+
+PROCESSES = {'processes': {'reference_node', 'fk_node', 'controller_node', 'plant_sim_node'},
+             'container': {'elbow_container', 'plant_sim_node'},
+             'single_process': {'elbow_container'}}
 
 
-@pytest.fixture(scope='module')
-def job(tmp_path_factory):
-    from elbow_control import main_job
-    out = tmp_path_factory.mktemp('job')
-    summary = main_job.run(main_job.parse_args(['--quiet', '--out', str(out)]))
-    from elbow_control.recorder import read_mcap
+@pytest.fixture(scope='module', params=list(PROCESSES))
+def job(request, tmp_path_factory):
+    from elbow_tools import main_job
+    from elbow_tools.recorder import read_mcap
+    out = tmp_path_factory.mktemp(f'job_{request.param}')
+    summary = main_job.run(main_job.parse_args(['--quiet', '--out', str(out),
+                                                '--deployment', request.param]))
     return summary, read_mcap(summary['mcap'])
 
 
-def test_every_node_exits_cleanly(job):
+def test_every_process_exits_cleanly(job):
     summary, _ = job
-    assert set(summary['exit_codes']) == {'reference_node', 'fk_node', 'controller_node', 'plant_sim_node'}
+    assert set(summary['exit_codes']) == PROCESSES[summary['deployment']]
     assert all(code == 0 for code in summary['exit_codes'].values()), summary['exit_codes']
 
 
@@ -41,14 +46,6 @@ def test_pistons_stay_inside_their_stroke(job):
     lengths = np.array([(m.l1, m.l2) for _, m in records['/piston_lengths']])
     assert len(lengths) > 1000
     assert check_stroke(lengths) == []
-
-
-def test_loop_runs_near_the_sensor_rate(job):
-    summary, _ = job
-    # The plant samples at 1 kHz; every sample should produce one control cycle.
-    # Shared CI machines are noisy: the rate itself is a benchmark figure, this
-    # only catches a loop that is not closed at the sensor rate at all.
-    assert summary['loop_rate_hz'] > 500.0
 
 
 def test_summary_json_is_written_and_complete(job):

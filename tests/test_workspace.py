@@ -9,21 +9,29 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-INSTALL = ROOT / 'install'
+SUFFIX = os.environ.get('ELBOW_DISTRO_SUFFIX', '')
+INSTALL = ROOT / f'install{SUFFIX}'
 FIXTURES = Path(__file__).resolve().parent / 'fixtures'
 EXECUTABLES = {
-    'elbow_fk': ['fk_node', 'train_network', 'network_study', 'fk_benchmark'],
-    'elbow_control': ['reference_node', 'controller_node', 'elbow'],
+    'elbow_fk': ['fk_node'],
+    'elbow_fk_training': ['train_network', 'network_study', 'fk_benchmark'],
+    'elbow_control': ['reference_node', 'controller_node'],
     'elbow_plant_sim': ['plant_sim_node'],
+    'elbow_bringup': ['elbow_container'],
+    'elbow_tools': ['elbow', 'elbow_conformance'],
+    'elbow_eval': ['offline_loop'],
 }
+PACKAGES = ['elbow_msgs', 'elbow_common', 'elbow_fk', 'elbow_fk_training', 'elbow_control',
+            'elbow_driver', 'elbow_plant_sim', 'elbow_bringup', 'elbow_eval', 'elbow_tools']
 
 
 def test_setup_is_a_no_op_when_nothing_changed():
-    result = subprocess.run(['make', '-C', str(ROOT), '-q', 'setup'], capture_output=True, text=True)
+    result = subprocess.run(['make', '-C', str(ROOT), '-q', 'setup'], capture_output=True, text=True,
+                            env={**os.environ, 'ROS_DISTRO': 'jazzy' if SUFFIX else 'kilted'})
     assert result.returncode == 0, 'make setup would rebuild something: ' + result.stdout
 
 
-@pytest.mark.parametrize('package', ['elbow_msgs', 'elbow_fk', 'elbow_control', 'elbow_plant_sim'])
+@pytest.mark.parametrize('package', PACKAGES)
 def test_package_installs_the_ros_layout(package):
     share = INSTALL / package / 'share'
     assert (share / 'ament_index' / 'resource_index' / 'packages' / package).is_file()
@@ -36,8 +44,10 @@ def test_package_installs_the_ros_layout(package):
 def test_data_is_installed_under_share():
     assert (INSTALL / 'elbow_fk/share/elbow_fk/config/geometry.yaml').is_file()
     assert list((INSTALL / 'elbow_fk/share/elbow_fk/models').glob('*.onnx'))
-    assert (INSTALL / 'elbow_control/share/elbow_control/launch/elbow.launch.py').is_file()
-    assert (INSTALL / 'elbow_plant_sim/share/elbow_plant_sim/config/plant.yaml').is_file()
+    assert (INSTALL / 'elbow_bringup/share/elbow_bringup/launch/elbow.launch.py').is_file()
+    for deployment in ('', '_container', '_single_process'):
+        assert (INSTALL / f'elbow_bringup/share/elbow_bringup/config/realtime{deployment}.yaml').is_file()
+    assert (INSTALL / 'elbow_common/share/elbow_common/config/fastdds_profile.xml').is_file()
 
 
 def test_interfaces_carry_units_in_their_comments():

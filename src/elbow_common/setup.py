@@ -19,4 +19,7 @@ setup(
     maintainer_email='elbow@example.com',
     description='Node plumbing shared by every elbow node.',
     license='Apache-2.0',
+    entry_points={
+        'pytest11': ['elbow_tiers = elbow_common.pytest_plugin'],
+    },
 )

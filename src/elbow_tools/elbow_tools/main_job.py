@@ -133,7 +133,8 @@ def run(args) -> dict:
             recorder.close()
         obs.close()
 
-    summary = {'profile': args.profile, 'run_time_s': run_time, 'profile_start_stamp_s': t_start,
+    summary = {'profile': args.profile, 'deployment': args.deployment, 'run_time_s': run_time,
+               'profile_start_stamp_s': t_start,
                'exit_codes': {n: c for n, c in codes.items()}}
     if recorder is not None:
         summary.update(analyse(read_mcap(mcap_path), t_start))

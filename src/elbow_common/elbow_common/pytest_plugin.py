@@ -1,0 +1,50 @@
+"""The elbow packages' test tiers, as a pytest plugin (entry point ``pytest11``: every
+package's ``colcon test`` loads it).
+
+* default: unit tests and in-process node tests, deterministic: no assertion on a rate,
+  a latency or a deadline (``make test``, the README's test command);
+* graph: tests of real node processes over DDS, asserting behaviour only, with generous
+  bounded waits (``make test-graph``); marked ``@pytest.mark.graph``;
+* timing: rates, latencies and detection times against thresholds, printing the figures:
+  meaningful on a quiet machine only (``make test-timing``); marked ``@pytest.mark.timing``.
+
+The tier runs is ``ELBOW_TEST_TIER`` (default ``default``) or ``--elbow-tier``; tests of
+the other tiers are deselected. Every test session gets its own ROS domain and localhost
+discovery (``elbow_common.testing.isolate_dds``) before any test imports rclpy.
+"""
+
+from __future__ import annotations
+
+import os
+
+TIERS = ('default', 'graph', 'timing')
+
+
+def pytest_addoption(parser):
+    parser.addoption('--elbow-tier', choices=TIERS, default=os.environ.get('ELBOW_TEST_TIER', 'default'),
+                     help='which elbow test tier to run (default: $ELBOW_TEST_TIER or default)')
+
+
+def pytest_configure(config):
+    config.addinivalue_line('markers', 'graph: a test of real node processes over DDS (make test-graph)')
+    config.addinivalue_line('markers', 'timing: a rate/latency/deadline threshold (make test-timing)')
+    from elbow_common.testing import isolate_dds
+    isolate_dds()
+
+
+def tier_of(item) -> str:
+    if item.get_closest_marker('timing'):
+        return 'timing'
+    if item.get_closest_marker('graph'):
+        return 'graph'
+    return 'default'
+
+
+def pytest_collection_modifyitems(config, items):
+    wanted = config.getoption('--elbow-tier')
+    keep, drop = [], []
+    for item in items:
+        (keep if tier_of(item) == wanted else drop).append(item)
+    if drop:
+        config.hook.pytest_deselected(items=drop)
+        items[:] = keep
