@@ -43,8 +43,11 @@ def test_loop_closes(launched, observer, use_sim):
             if msg.mode != ControllerState.MODE_RUNNING:
                 return
             seen.setdefault('first_running', msg)
-            if (abs(msg.measured_theta - msg.reference_theta) < TOL
-                    and abs(msg.measured_phi - msg.reference_phi) < TOL):
+            # against the profile's constant (0, 45 deg): controller_state's reference is the
+            # one tracked, which starts at the measured pose (the gentle return) and joins it
+            # joined by the tracked one once the return has caught up
+            joined = abs(msg.reference_phi - math.radians(45.0)) < 1e-9 and abs(msg.reference_theta) < 1e-9
+            if joined and abs(msg.measured_theta) < TOL and abs(msg.measured_phi - math.radians(45.0)) < TOL:
                 seen.setdefault('converged', msg)
 
     sub = ros_node.create_subscription(ControllerState, Topics.CONTROLLER_STATE, on_state, 100)

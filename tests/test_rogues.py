@@ -11,7 +11,7 @@ from elbow_integration_tests import harness as fh
 
 report = fh.report
 
-HINGE_TRAVEL_M = 0.003  # following a pose 20 deg away moves a rod by ~10 mm or more
+DRIFT_DEG = 2.0  # following the rogue's pose 20 deg away would move the arm by ~20 deg
 
 
 @pytest.mark.parametrize('topic', [Topics.PISTON_LENGTHS, Topics.MEASURED_ANGLES])
@@ -21,7 +21,7 @@ def test_a_second_sensor_source_never_moves_the_arm(launched, watch, topic, lead
     report(r)
     assert r['diag_level'] == fh.ERROR and '2 sources publish' in r['diag_message'], r
     assert r['running_during'] == 0 and fh.RUNNING not in r['modes_during'], r  # valves closed
-    assert r['max_drift_m'] <= HINGE_TRAVEL_M, r  # the arm did not follow the rogue
+    assert r['max_drift_deg'] <= DRIFT_DEG, r  # the arm did not follow the rogue
     assert r['resumed_after_s'] > 0  # and the loop took its sensor back once the rogue left
     assert not r['out_of_bounds']
 
@@ -65,9 +65,10 @@ def test_safety_limits_cannot_be_loosened_at_run_time(launched, observer):
     from elbow_bringup.graph import elbow_graph
     launched.start(elbow_graph())
     observer.wait_for_topics({'/' + Topics.DUTY_CYCLES: (1, 1)}, timeout=30.0)
-    for node, name, loose, tight in (('/plant_sim_node', 'command_timeout_s', 1.0, 0.02),
-                                     ('/controller_node', 'measurement_timeout_s', 5.0, 0.02),
-                                     ('/controller_node', 'reference_timeout_s', 2.0, 0.2),
+    # looser values inside each range (rclpy itself refuses what lies outside)
+    for node, name, loose, tight in (('/plant_sim_node', 'command_timeout_s', 0.1, 0.02),
+                                     ('/controller_node', 'measurement_timeout_s', 0.1, 0.02),
+                                     ('/controller_node', 'reference_timeout_s', 1.0, 0.2),
                                      ('/fk_node', 'max_stamp_age_s', 0.2, 0.05)):
         refused = observer.set_parameters(node, {name: loose})[0]
         assert not refused.successful and 'can only be lowered' in refused.reason, (node, refused)
