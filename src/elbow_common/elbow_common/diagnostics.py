@@ -90,7 +90,8 @@ class Diagnostics:
                                         throttle_duration_sec=1.0)
 
     def publish(self):
-        status = DiagnosticStatus(level=self.level, name=self.name, message=self.message,
+        # level is a byte field: an int is not checked by rclpy and goes out as garbage
+        status = DiagnosticStatus(level=bytes([self.level]), name=self.name, message=self.message,
                                   hardware_id=self.hardware_id)
         values = {f'rejected_{k}': v for k, v in sorted(self.rejected.items())}
         values['rejected_total'] = sum(self.rejected.values())
