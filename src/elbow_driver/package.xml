@@ -11,8 +11,14 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>elbow_msgs</exec_depend>
   <exec_depend>elbow_common</exec_depend>
+  <!-- elbow_driver.testing: in-process driver tests on simulated time -->
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

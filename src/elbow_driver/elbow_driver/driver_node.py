@@ -6,8 +6,9 @@ The node owns everything the contract asks of a driver: piston_lengths out at
 judged by ``CommandGuard`` (stamps, timeout, single commander, e-stop latch, cycle
 accounting); ``~/emergency_stop`` and ``~/reset``; /diagnostics. The hardware is an
 ``ArmInterface``: ``read`` the two elongations, ``write`` the two duty cycles, ``close``
-(de-energise). plant_sim_node is a DriverNode around the simulated arm; a driver for the
-real arm is a DriverNode around its I/O board, and nothing else in the graph changes.
+(de-energise), ``status`` (extra diagnostics). plant_sim_node is a DriverNode around the
+simulated arm; a driver for the real arm is a DriverNode around its I/O board, and nothing
+else in the graph changes.
 """
 
 from __future__ import annotations
@@ -27,6 +28,9 @@ from elbow_common.stamps import split_ns
 from elbow_common.wire import Encoder, MalformedMessage, decode
 from elbow_driver.command_guard import CommandGuard, guard_params
 
+#: the longest period handed to ``ArmInterface.read``: a process stalled for longer must
+#: not become one huge simulation step (a real arm ignores the period)
+MAX_READ_PERIOD_S = 0.05
 
 
 class ArmInterface(Protocol):
@@ -42,7 +46,7 @@ class ArmInterface(Protocol):
         """De-energise the valves (shutdown)."""
 
     def status(self) -> dict:
-        """Extra diagnostics key/values (e.g. at_end_stop)."""
+        """Extra diagnostics key/values (e.g. at_end_stop); read at the diagnostics rate."""
 
 
 def driver_params() -> list[Param]:
@@ -54,18 +58,18 @@ def driver_params() -> list[Param]:
 
 class DriverNode(ElbowNode):
     """See the module docstring. ``make_arm(params)`` builds the hardware from the node's
-    parameter values (``params + driver_params()``)."""
+    parameter values (``driver_params() + params``)."""
 
     def __init__(self, name: str, params: list[Param], make_arm: Callable[[dict], ArmInterface],
                  *, standalone: bool = True, **node_options):
         super().__init__(name, driver_params() + params, standalone=standalone, **node_options)
         p = self.params
         self.arm = make_arm(p)
+        self._written = (0.0, 0.0)
+        self.arm.write(self._written)  # closed from the start, whatever the board powered up in
         period = 1.0 / p['sensor_rate_hz']
         self.guard = CommandGuard(period, p, self.clock,
                                   lambda: publishers_on(self, Topics.DUTY_CYCLES))
-        self._written = (0.0, 0.0)
-        self.arm.write(self._written)
         self._encoder = Encoder(BASE_FRAME)
         qos = stream_qos(p['qos_reliability'])
         self._pub = self.create_publisher(PistonLengths, Topics.PISTON_LENGTHS, qos)
@@ -78,47 +82,59 @@ class DriverNode(ElbowNode):
         guard = self.guard
         self.diagnostics.rejected = guard.rejected  # the guard counts, diagnostics reports
         self.diagnostics.values.update(
-            valves=lambda: 'open' if guard.valves_open else f'closed ({guard.closed_reason})',
+            valves=lambda: guard.valves,
             latency=guard.latency.summary, cycles=lambda: guard.cycles,
             late_cycles=lambda: guard.late_cycles, missed_cycles=lambda: guard.missed_cycles,
             commands=lambda: guard.commands, late_commands=lambda: guard.late_commands,
             command_sources=lambda: guard.command_sources,
+            sensor_faults=lambda: guard.sensor_faults,
             parameter_changes=lambda: self.params.changes,
             last_parameter_change=lambda: self.params.last_change)
-        self.diagnostics.on_report.append(guard.refresh)
-        self.diagnostics.on_report.append(lambda: self.diagnostics.values.update(self.arm.status()))
-        self._report()
+        self.diagnostics.values.update(self.arm.status())  # in the first report too
+        self.diagnostics.on_report.append(self._before_report)
+        self._apply()
 
     # ---------------------------------------------------------------- guard -> valves, status
     def _apply(self) -> None:
+        """The guard's duty to the valves (only when it changed) and its status to
+        /diagnostics (published at once when it changed)."""
         command = self.guard.command
         if command != self._written:
             self.arm.write(command)
             self._written = command
-        self._report()
-
-    def _report(self) -> None:
         level, message = self.guard.status
-        if (level, message) != (self.diagnostics.level, self.diagnostics.message):
+        if level != self.diagnostics.level or message != self.diagnostics.message:
             self.diagnostics.set(level, message)
+
+    def _before_report(self) -> None:
+        self.guard.refresh()
+        self._apply()
+        self.diagnostics.values.update(self.arm.status())
 
     def _on_command(self, data: bytes, source: bytes) -> None:
         try:
             msg = decode(data)
-        except MalformedMessage:
-            self.guard.on_malformed()
+        except MalformedMessage as exc:
+            reason, detail = self.guard.on_malformed(), str(exc)
         else:
-            self.guard.on_command(source, msg.sec, msg.nanosec, msg.first, msg.second)
+            reason = self.guard.on_command(source, msg.sec, msg.nanosec, msg.first, msg.second)
+            detail = f'f1={msg.first!r} f2={msg.second!r} stamp {msg.sec}.{msg.nanosec:09d}'
         self._apply()
+        if reason:
+            self.get_logger().warning(f'refused duty_cycles ({reason}): {detail}',
+                                      throttle_duration_sec=1.0)
         self.diagnostics.end_of_cycle()  # the command closes the cycle: idle until the next tick
 
     def _tick(self) -> None:
-        command, dt = self.guard.on_tick()
-        if command != self._written:
-            self._apply()
-        l1, l2 = self.arm.read(min(dt, 0.05))  # a stalled process must not become one huge step
+        _, dt = self.guard.on_tick()
+        self._apply()
+        l1, l2 = self.arm.read(min(dt, MAX_READ_PERIOD_S))
         sec, nanosec = split_ns(self.clock.stamp_now_ns())
-        self._pub.publish(self._encoder.encode(sec, nanosec, float(l1), float(l2)))
+        l1, l2 = float(l1), float(l2)
+        if not self.guard.on_reading(l1, l2):
+            self._apply()
+            return
+        self._pub.publish(self._encoder.encode(sec, nanosec, l1, l2))
         self.guard.sample_published(sec, nanosec)
         self.after_sample(sec, nanosec)
 
@@ -138,7 +154,10 @@ class DriverNode(ElbowNode):
         return response
 
     def close(self) -> None:
-        """Shutdown: valves closed, then the hardware de-energised."""
+        """Shutdown: valves closed, then the hardware de-energised (even if closing failed)."""
         self.guard.close()
-        self.arm.write((0.0, 0.0))
-        self.arm.close()
+        try:
+            self.arm.write((0.0, 0.0))
+            self._written = (0.0, 0.0)
+        finally:
+            self.arm.close()
