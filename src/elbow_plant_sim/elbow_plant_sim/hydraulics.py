@@ -110,7 +110,8 @@ MODEL_PARAMS = [
     Param('rod_diameter_m', 0.005, '[m] 5 mm rod (buckling-safe over 80 mm): A_inf = 58.9 mm^2, '
           'area ratio 1.33', (0.001, 0.04), read_only=True),
     Param('valve_flow_coefficient', 1.8e-9, 'k [m^3 s^-1 Pa^-0.5]: 0.29 L/min at 7 MPa drop -> '
-          'no-load 60 mm/s out, 79 mm/s in; 90 deg flexion in ~0.7 s', (1.0e-12, 1.0e-6),
+          'no-load 60 mm/s out, 79 mm/s in (80 mm/s at most: full flow, a load pulling the rod in); '
+          '90 deg flexion in ~0.7 s', (1.0e-12, 1.0e-6),
           read_only=True),
     Param('viscous_friction_ns_per_m', 150.0, 'c [N s/m]: O-ring rod + piston seals, ~10 N at '
           '70 mm/s (about 2% of the stall force)', (0.0, 1.0e5), read_only=True),

@@ -63,12 +63,11 @@ class SimulatedArm:
         return {'at_end_stop': self.plant.at_end_stop.tolist()}
 
     def set_payload(self, changed: dict) -> None:
-        """New payload while running (the only model parameters settable at run time)."""
-        pose = self.plant.pose
-        self.model = self.model.replace(**changed)
-        plant = HydraulicPlant(self.model, self.geometry)
-        plant.reset(pose)
-        self.plant = plant
+        """New payload while running (the only model parameters settable at run time): the
+        plant keeps its whole state (pose, velocities), only the load changes."""
+        model = self.model.replace(**changed)  # validated before anything changes
+        self.plant.set_payload(model.payload_mass_kg, model.payload_distance_m)
+        self.model = model
 
 
 class PlantSimNode(DriverNode):
@@ -78,6 +77,7 @@ class PlantSimNode(DriverNode):
         super().__init__(self.node_name, sim_params(), SimulatedArm, standalone=standalone,
                          **node_options)
         self._truth_every_n = self.params['truth_every_n']
+        self._samples = 0
         self._truth_pub = self.create_publisher(ElbowAngles, '~/true_angles', 10)
         self._truth = ElbowAngles()
         self._truth.header.frame_id = BASE_FRAME
@@ -88,8 +88,9 @@ class PlantSimNode(DriverNode):
             self.arm.set_payload({name: new})
 
     def after_sample(self, sec: int, nanosec: int) -> None:
-        if self._truth_every_n and self.guard.cycles % self._truth_every_n == 0:
-            theta, phi = self.arm.plant.pose
+        self._samples += 1
+        if self._truth_every_n and self._samples % self._truth_every_n == 0:
+            theta, phi = self.arm.plant.pose  # the pose the sample was read at
             msg = self._truth
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
             msg.theta, msg.phi = float(theta), float(phi)
