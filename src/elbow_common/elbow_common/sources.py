@@ -9,12 +9,15 @@ rule for one stream:
 * A source is the DDS publisher's GID (the writer's endpoint identifier, carried with every
   sample). A node name is only a label for messages: any node can take any name.
 * The first source heard becomes the expected one. A sample from another source while the
-  expected one is live (heard within ``live_window_s``) is a conflict: from then on every
-  sample is refused (the consumer fails safe: valves closed) until the conflict is resolved.
-* A sample from another source while the expected one is silent but still on the graph is
+  expected one is on the graph and live (heard within ``live_window_s``) is a conflict:
+  from then on every sample is refused (the consumer fails safe: valves closed) until the
+  conflict is resolved.
+* A sample from another source while the expected one is on the graph but silent is
   refused without a latch: a restarted node (a new GID) waits until its dead predecessor's
-  endpoints have left the graph (the nodes' DDS lease: 2 s), then takes over. Should the
-  silent one speak again meanwhile, both are heard: a conflict.
+  endpoints have left the graph (the nodes' DDS lease: 2 s). Should the silent one speak
+  again meanwhile, both are heard: a conflict.
+* Once the expected source has left the graph, the next source takes over with a fresh
+  stamp history (a restarted driver or controller).
 * A conflict is resolved when only one publisher is left on the graph and
   - for a command or reference stream: a deliberate ``reset()`` (the node's ~/reset), which
     is refused while the conflict is still present;
@@ -26,7 +29,8 @@ rule for one stream:
   genuine samples look out of order.
 
 The graph is read through an injected ``publishers()`` callable (GID and node name of each
-publisher on the topic), and only on rare events: a new source, a ``refresh``, a reset.
+publisher on the topic), only off the normal path: a sample from an unexpected source, a
+``refresh``, a reset.
 """
 
 from __future__ import annotations
@@ -63,12 +67,12 @@ def short_gid(gid: bytes) -> str:
 class SourceGuard:
     """The single-source rule for one stream (see the module docstring)."""
 
-    #: how long a graph reading is reused while a newcomer waits for its predecessor to leave
-    GRAPH_READ_PERIOD_S = 0.1
+    #: a source heard within this long [s] is live: at 1 kHz, 50 samples; at 100 Hz, 5
+    LIVE_WINDOW_S = 0.05
 
     def __init__(self, stream: str, stamps: StampGuard,
                  publishers: Callable[[], Sequence[Publisher]], *, auto_clear_s: float | None = None,
-                 live_window_s: float = 0.05):
+                 live_window_s: float = LIVE_WINDOW_S):
         self.stream = stream
         self._limits = stamps
         self._publishers = publishers
@@ -76,7 +80,6 @@ class SourceGuard:
         self.live_window_s = float(live_window_s)
         self.expected: bytes | None = None
         self._expected_heard = -math.inf
-        self._graph_read: tuple[float, set[bytes]] = (-math.inf, set())
         self._stamps = self._fresh_stamps()
         self.conflict: Conflict | None = None
         self._names: dict[bytes, str] = {}
@@ -100,12 +103,11 @@ class SourceGuard:
             self.conflict.heard[source] = now_mono
             return 'source_conflict'
         if source != self.expected:
-            if self.expected is not None and now_mono - self._expected_heard <= self.live_window_s:
-                self.conflict = Conflict({self.expected: self._expected_heard, source: now_mono},
-                                         now_mono)
-                self._read_graph(now_mono)  # the names of both, for the diagnostic
-                return 'second_source'
-            if self.expected is not None and self._present(self.expected, now_mono):
+            if self.expected is not None and self.expected in self._read_graph():
+                if now_mono - self._expected_heard <= self.live_window_s:
+                    self.conflict = Conflict({self.expected: self._expected_heard, source: now_mono},
+                                             now_mono)
+                    return 'second_source'
                 return 'previous_source_present'
             self._take_over(source)
         self._expected_heard = now_mono
@@ -116,25 +118,18 @@ class SourceGuard:
         self._expected_heard = -math.inf
         self._stamps = self._fresh_stamps()
 
-    def _read_graph(self, now_mono: float) -> set[bytes]:
+    def _read_graph(self) -> set[bytes]:
+        """The GIDs on the graph now (and their node names, for messages)."""
         publishers = self._publishers()
         self._names.update({p.gid: p.node for p in publishers})
-        gids = {p.gid for p in publishers}
-        self._graph_read = (now_mono, gids)
-        return gids
-
-    def _present(self, gid: bytes, now_mono: float) -> bool:
-        read_at, gids = self._graph_read
-        if now_mono - read_at >= self.GRAPH_READ_PERIOD_S:
-            gids = self._read_graph(now_mono)
-        return gid in gids
+        return {p.gid for p in publishers}
 
     # ---------------------------------------------------------------- graph events
     def refresh(self, now_mono: float) -> None:
         """Re-read the graph (call it at a low rate, e.g. with diagnostics): clears a sensor
         stream's conflict once it has been gone long enough, forgets an expected source
         that left the graph."""
-        gids = self._read_graph(now_mono)
+        gids = self._read_graph()
         if self.conflict is None:
             if self.expected is not None and self.expected not in gids:
                 self.expected = None  # it left: the next source takes over, stamps fresh

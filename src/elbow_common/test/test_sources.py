@@ -118,9 +118,9 @@ def test_a_newcomer_waits_while_its_silent_predecessor_is_still_on_the_graph():
     # the old controller died (silent for 1 s, its endpoints not yet gone): no latch, a wait
     assert admit(guard, RESTARTED, NOW + 1.0, mono=1.0) == 'previous_source_present'
     assert guard.conflict is None
+    assert admit(guard, RESTARTED, NOW + 1.05, mono=1.05) == 'previous_source_present'
     graph.publishers = [Publisher(RESTARTED, '/controller_node')]
-    assert admit(guard, RESTARTED, NOW + 1.05, mono=1.05) == 'previous_source_present'  # read 50 ms ago
-    assert admit(guard, RESTARTED, NOW + 1.2, mono=1.2) is None  # graph re-read: the old one left
+    assert admit(guard, RESTARTED, NOW + 1.2, mono=1.2) is None  # the old one left: take over
     assert guard.expected == RESTARTED
 
 

@@ -260,9 +260,9 @@ def test_the_commander_that_stayed_may_be_the_second_one():
     rig.graph.remove(CONTROLLER)
     assert rig.guard.reset()[0]
     rig.tick()
-    assert rig.answer(source=CONTROLLER) == 'second_source'  # the one left is the commander now
-    rig.graph[:] = [OTHER]
-    assert rig.guard.reset()[0]
+    # the one left is the commander now: the other waits (no latch) while it is on the graph
+    assert rig.answer(source=CONTROLLER) == 'previous_source_present'
+    assert rig.guard.commanders.conflict is None and not rig.guard.reset()[0]  # nothing latched
     rig.tick()
     assert rig.answer(0.1, 0.1, source=OTHER) is None and rig.guard.command == (0.1, 0.1)
 
@@ -308,10 +308,13 @@ def test_nothing_refused_replaces_a_latched_emergency_stop():
     rig.send(0.3, 0.3, -1.0)
     rig.tick(TIMEOUT * 3)  # and the timeout
     assert rig.guard.on_reading(NAN, 0.0) is False
-    rig.send(0.3, 0.3, source=OTHER)  # a conflict begins: still the e-stop's reason
+    rig.send(0.3, 0.3, source=OTHER)  # a newcomer while the silent commander is on the graph
     assert rig.guard.status == standing and rig.guard.command == (0.0, 0.0)
-    assert rig.guard.rejected == {'non_finite_duty': 1, 'malformed': 1, 'stamp_too_old': 1,
-                                  'second_source': 1}
+    rig.send(0.3, 0.3, -1.0)  # the commander again (its stale stamp is refused, but it is heard)
+    rig.send(0.3, 0.3, source=OTHER)  # now both are live: a conflict begins, the e-stop's reason stays
+    assert rig.guard.status == standing and rig.guard.command == (0.0, 0.0)
+    assert rig.guard.rejected == {'non_finite_duty': 1, 'malformed': 1, 'stamp_too_old': 2,
+                                  'previous_source_present': 1, 'second_source': 1}
 
 
 def test_nothing_refused_replaces_a_latched_conflict():

@@ -19,7 +19,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from elbow_common.stamps import NS_PER_S, stamp_seconds
+from elbow_common.sources import SourceGuard
 from guard_rig import CONTROLLER, LIMITS, OTHER, PERIOD, ROGUE, Rig
+
+LIVE_WINDOW_S = SourceGuard.LIVE_WINDOW_S  # the guard uses the default live window
 
 SOURCES = (CONTROLLER, ROGUE, OTHER)
 DUTIES = [(0.3, -0.2), (-1.0, 1.0), (0.0, 0.5), (0.0, 0.0), (-0.0, 0.0), (math.nan, 0.1),
@@ -57,6 +60,7 @@ class Model:
     limits: dict
     graph: list
     expected: bytes | None = None
+    expected_heard: float = -math.inf  # monotonic time the expected source was last heard
     conflict: bool = False
     last_stamp: float = -math.inf  # newest non-closing command of the expected source
     estop: bool = False
@@ -95,9 +99,12 @@ class Model:
             return self.refuse('source_conflict')
         if gid != self.expected:
             if self.expected is not None and self.expected in gids:
-                self.conflict = True
-                return self.refuse('second_source')
+                if now_mono - self.expected_heard <= LIVE_WINDOW_S:  # both speaking
+                    self.conflict = True
+                    return self.refuse('second_source')
+                return self.refuse('previous_source_present')  # a newcomer waits
             self.expected, self.last_stamp = gid, -math.inf
+        self.expected_heard = now_mono
         closing = f1 == 0.0 and f2 == 0.0
         reason = self.stamp_reason(sec, nanosec, now_stamp)
         if reason == 'out_of_order' and closing:
@@ -136,6 +143,7 @@ class Model:
                 return False
             self.conflict = False
             self.expected = self.graph[0].gid if self.graph else None
+            self.expected_heard = -math.inf
             self.last_stamp = -math.inf
         self.estop = False
         self.open_command = None
@@ -143,7 +151,7 @@ class Model:
 
     def refresh(self):
         if not self.conflict and self.expected not in [p.gid for p in self.graph]:
-            self.expected, self.last_stamp = None, -math.inf
+            self.expected, self.last_stamp, self.expected_heard = None, -math.inf, -math.inf
 
 
 def command_stamp(rig: Rig, kind):
