@@ -6,11 +6,12 @@ harness run exactly the same law.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
-from elbow_control.pid import Pid, PidGains, PidOutput
+from elbow_control.pid import Pid, PidGains, PidOutput, PidState
 from elbow_fk import kinematics
 
 
@@ -27,7 +28,8 @@ class ElbowController:
 
     The PIDs act on the tracking error l_i* - l_i (= -errorl_i, so positive gains
     extend a piston that is too short) with the derivative on the measured
-    elongation, so a reference step causes no derivative kick.
+    elongation, so a reference step causes no derivative kick. ``update`` checks all its
+    inputs before either PID moves: a refused call (ValueError) changes nothing.
     """
 
     def __init__(self, geometry: kinematics.Geometry, gains: PidGains):
@@ -42,7 +44,16 @@ class ElbowController:
         for pid in self.pids:
             pid.set_gains(gains)
 
+    @property
+    def states(self) -> tuple[PidState, PidState]:
+        """Snapshots of both PIDs (``Pid.state``)."""
+        return self.pids[0].state, self.pids[1].state
+
     def update(self, reference, measured, dt: float) -> ControlOutput:
+        values = (*reference, *measured, dt)
+        if not all(math.isfinite(v) for v in values) or not dt > 0.0:
+            raise ValueError(f'ElbowController.update: reference {tuple(reference)!r}, measured '
+                             f'{tuple(measured)!r} [rad] must be finite and dt {dt!r} > 0 s')
         geom = self.geometry
         r1, r2 = kinematics.inverse_kinematics_single(geom, float(reference[0]), float(reference[1]))
         m1, m2 = kinematics.inverse_kinematics_single(geom, float(measured[0]), float(measured[1]))

@@ -37,6 +37,12 @@ ki_old/ki_new). Changes of kp or kd act on the next update directly (a proportio
 derivative step, as in control_toolbox). Use ``reset()`` to drop the stored integral
 (e.g. restarting after a fault, so nothing from before the fault is replayed).
 
+State: ``Pid.state`` is a ``PidState`` snapshot of everything an update remembers (the
+stored integral, the filtered derivative rate, the previous error or measurement);
+``Pid.restore(state)`` puts one back. Tests compare snapshots (a refused update changed
+nothing), and a replay of recorded controller_state cycles restores the recorded terms
+before checking the next cycle.
+
 Robustness: non-finite error/measurement or dt <= 0 raise ValueError and leave the
 state untouched. Internal terms are bounded by ``TERM_LIMIT`` so that even absurd but
 finite inputs (1e300 errors, 1e-300 s steps) give a finite, clamped output, never NaN.
@@ -128,7 +134,8 @@ class PidGains:
 
     @classmethod
     def from_ros_params(cls, params: Mapping) -> PidGains:
-        """Build from a ``ros__parameters`` mapping (controller.yaml); other keys are ignored.
+        """Build from a ``ros__parameters`` mapping (controller_node's parameter names, e.g. a
+        parameter file's section); other keys are ignored.
 
         kp, ki, kd are required. ``i_clamp: 0.0`` means no clamp (ROS parameters have no None).
         """
@@ -152,6 +159,20 @@ class PidOutput(NamedTuple):
     i: float  # integral contribution (after this step's anti-windup correction)
     d: float  # derivative contribution
     saturated: bool  # True if p + i + d (before correction) was outside [u_min, u_max]
+
+
+class PidState(NamedTuple):
+    """What a ``Pid`` remembers between updates (``Pid.state`` / ``Pid.restore``).
+
+    At most one of ``previous_error`` / ``previous_measurement`` is set: the input of the
+    derivative at the last update (the error, or the measurement when one was given);
+    neither after construction or ``reset()`` (the next update has no derivative kick).
+    """
+
+    integral: float = 0.0  # stored integral contribution (output units)
+    filtered_rate: float = 0.0  # the derivative filter's state, d = kd * filtered_rate
+    previous_error: Optional[float] = None
+    previous_measurement: Optional[float] = None
 
 
 class Pid:
@@ -183,6 +204,36 @@ class Pid:
     def integral(self) -> float:
         """Stored integral contribution (output units)."""
         return self._i
+
+    @property
+    def state(self) -> PidState:
+        """A snapshot of the memory of this PID (see ``PidState``)."""
+        if self._prev is None:
+            return PidState(self._i, self._df)
+        if self._prev_kind == 1:
+            return PidState(self._i, self._df, previous_measurement=-self._prev)
+        return PidState(self._i, self._df, previous_error=self._prev)
+
+    def restore(self, state: PidState) -> None:
+        """Put back a snapshot (``state``), e.g. one recorded cycle's terms; ValueError
+        (state untouched) if a value is not finite or both previous inputs are given."""
+        if not isinstance(state, PidState):
+            raise TypeError(f'restore needs a PidState; got {type(state).__name__}')
+        values = [state.integral, state.filtered_rate] + [
+            v for v in (state.previous_error, state.previous_measurement) if v is not None]
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                   for v in values):
+            raise ValueError(f'Pid.restore: every value must be a finite number; got {state}')
+        if state.previous_error is not None and state.previous_measurement is not None:
+            raise ValueError('Pid.restore: give previous_error or previous_measurement, not both')
+        self._i = _clip(float(state.integral), self._iclamp)
+        self._df = float(state.filtered_rate)
+        if state.previous_measurement is not None:
+            self._prev, self._prev_kind = -float(state.previous_measurement), 1
+        elif state.previous_error is not None:
+            self._prev, self._prev_kind = float(state.previous_error), 0
+        else:
+            self._prev = self._prev_kind = None
 
     def reset(self) -> None:
         """Forget the integral and the derivative memory: the next update acts like a fresh Pid."""
