@@ -42,7 +42,7 @@ class ControllerNode(ElbowNode):
         self.supervisor = ControllerSupervisor(
             p, geometry, self.clock, lambda topic: publishers_on(self, topic),
             Topics.MEASURED_ANGLES, Topics.REFERENCE_ANGLES)
-        p.on_change(lambda name, old, new: self.supervisor.parameters_changed([name]))
+        p.on_change(self._parameter_changed)
         self._encoder = Encoder(BASE_FRAME)
         self._state = ControllerState()
         self._state.header.frame_id = BASE_FRAME
@@ -57,7 +57,7 @@ class ControllerNode(ElbowNode):
                               STATE_DEPTH, raw=True)
         self.create_service(Trigger, '~/emergency_stop', self._on_estop)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_timer(p['measurement_timeout_s'] / 5.0, self._watchdog)
+        self._watchdog_timer = self.create_timer(self.watchdog_period_s, self._watchdog)
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
         sup = self.supervisor
         self.diagnostics.values.update(
@@ -66,6 +66,16 @@ class ControllerNode(ElbowNode):
             parameter_changes=lambda: p.changes, last_parameter_change=lambda: p.last_change)
         self.diagnostics.on_report.append(self._refresh)
         self._report()
+
+    @property
+    def watchdog_period_s(self) -> float:
+        """The watchdog's period: a fifth of measurement_timeout_s (followed at run time)."""
+        return self.params['measurement_timeout_s'] / 5.0
+
+    def _parameter_changed(self, name, old, new):
+        self.supervisor.parameters_changed([name])
+        if name == 'measurement_timeout_s':  # a tightened timeout is checked as often
+            self._watchdog_timer.timer_period_ns = round(self.watchdog_period_s * 1e9)
 
     # ---------------------------------------------------------------- inputs
     def _on_reference(self, data: bytes, source: bytes):
@@ -147,7 +157,7 @@ class ControllerNode(ElbowNode):
 
     def _on_reset(self, request, response):
         response.success, response.message = self.supervisor.reset()
-        self._report()
+        self._watchdog()  # the WAITING cycle of a release, published at once
         return response
 
     def close(self):

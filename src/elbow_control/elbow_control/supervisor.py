@@ -2,20 +2,33 @@
 clock is injected, so tests drive time (elbow_control/test/test_supervisor.py).
 
 controller_node hands it every reference and measurement sample and calls ``watchdog`` at
-a fixed rate; it answers with a ``Cycle``: the mode, the duty cycles to publish and what
-they came from. The valves are closed (f = 0: the pistons hold) whenever it cannot control
-safely, with the reason in ``status`` and the mode:
+a fixed rate (and after every refused sample, a reset or a graph refresh); it answers with
+a ``Cycle``: the mode, the duty cycles to publish and what they came from. The valves are
+closed (f = 0: the pistons hold) whenever it cannot control safely, with the reason in
+``status`` and the mode:
 
-* WAITING: no valid reference or measurement yet;
-* TIMEOUT: measurements stopped for ``measurement_timeout_s``, or references for
-  ``reference_timeout_s``;
+* WAITING: no valid reference or measurement yet, or a latch was just released;
+* TIMEOUT: measurements stopped for ``measurement_timeout_s`` (seen by ``watchdog``), or
+  references for ``reference_timeout_s`` (seen at the next measurement);
 * ESTOP: an emergency stop is latched, until ``reset``;
-* FAULT: two sources of measurements (released by itself once one is left, as
-  ``SourceGuard`` documents for sensors) or of references (latched until ``reset``).
+* FAULT: two sources of measurements (released by itself once only one publisher has been
+  left for ``SENSOR_CONFLICT_CLEAR_S``, checked by ``refresh``, as ``SourceGuard``
+  documents for sensors) or of references (latched until ``reset``, refused while two
+  publishers remain). A source is a DDS publisher GID, never a node name.
 
 Every return to RUNNING starts from a fresh PID (nothing integrated while it was not
 running) and with ``GentleReturn``: the tracked reference starts at the measured pose and
-joins the live one at ``resume_max_rate_rad_s``, so no fault ends in a lurch.
+joins the live one at ``resume_max_rate_rad_s`` per joint, so no fault ends in a lurch. A
+change of measurement source (the expected publisher left and another took over, with its
+own stamps) is such a restart too.
+
+Stamps. A cycle answering a measurement carries that measurement's stamp. A cycle the
+supervisor makes itself (``watchdog``, ``emergency_stop``) is a closing command (f = 0)
+stamped with the clock's now; it can be newer than the next measurement-stamped command,
+which is why the driver never judges a closing command's order nor lets it advance its
+stamp history (elbow_driver ``CommandGuard``): the next real command is never refused as
+out of order because of it. Status messages name a cause, never a running count, so they
+change only when the cause does (each change is logged and published at once).
 """
 
 from __future__ import annotations
@@ -129,6 +142,8 @@ class ControllerSupervisor:
         self._last_reference = -math.inf
         self._last_measurement = -math.inf
         self._previous_stamp: float | None = None
+        self._controlled_source: bytes | None = None  # the measurement source the PIDs ran on
+        self._released = ''  # what reset() or refresh() released, for the WAITING status
         self.mode = WAITING
         self.estop_latched = False
         self.status = (WARN, 'valves closed: waiting for reference and measurement')
@@ -137,7 +152,8 @@ class ControllerSupervisor:
 
     # ---------------------------------------------------------------- parameters
     def parameters_changed(self, names) -> None:
-        """Follow run-time parameter changes (already accepted by the node)."""
+        """Follow run-time parameter changes (already accepted by the node). The timeouts and
+        nominal_period_s are read from ``params`` at each use."""
         p = self.params
         self.extrapolator.max_horizon_s = p['reference_extrapolation_s']
         self.extrapolator.max_rate_rad_s = p['reference_max_rate_rad_s']
@@ -145,7 +161,7 @@ class ControllerSupervisor:
         self.measurements.set_stamp_limits(p['max_stamp_age_s'], p['max_stamp_lead_s'])
         self.references.set_stamp_limits(p['reference_timeout_s'], p['max_stamp_lead_s'])
         if any(n in GAIN_PARAMS for n in names):
-            self.law.set_gains(gains_from(p))  # bumpless in ki: the integral is rescaled
+            self.law.set_gains(gains_from(p))  # bumpless in ki: the integral term is kept
 
     # ---------------------------------------------------------------- inputs
     def on_reference(self, source: bytes, sec: int, nanosec: int, theta: float, phi: float) -> str | None:
@@ -168,7 +184,8 @@ class ControllerSupervisor:
                        phi: float) -> Cycle | str:
         """A measured pose: the cycle to publish, or the reason the sample was refused (a
         refused sample from a second source also ends in a FAULT cycle, published by
-        ``watchdog``/the next sample; nothing else is published for it)."""
+        ``watchdog``, which the node calls after every refusal; nothing else is published
+        for a refused sample)."""
         clock = self._clock
         reason = self.measurements.admit(source, sec, nanosec, clock.stamp_now(), clock.monotonic())
         if reason is None and not (math.isfinite(theta) and math.isfinite(phi)):
@@ -180,7 +197,7 @@ class ControllerSupervisor:
         if reason:
             return reason
         self._last_measurement = clock.monotonic()
-        return self._control(sec, nanosec, (theta, phi))
+        return self._control(source, sec, nanosec, (theta, phi))
 
     def _blocking_mode(self) -> tuple[int, str] | None:
         """(mode, reason) when the PIDs may not run whatever the inputs, else None."""
@@ -194,22 +211,27 @@ class ControllerSupervisor:
                 return FAULT, guard.describe_conflict() + tail
         return None
 
-    def _control(self, sec: int, nanosec: int, measured: tuple[float, float]) -> Cycle:
+    def _control(self, source: bytes, sec: int, nanosec: int, measured: tuple[float, float]) -> Cycle:
         blocked = self._blocking_mode()
         if blocked is not None:
             return self._hold(blocked[0], blocked[1], sec, nanosec, measured)
         if self.reference is None:
             return self._hold(WAITING, 'waiting for a reference', sec, nanosec, measured)
-        silent = self._clock.monotonic() - self._last_reference
-        if silent > self.params['reference_timeout_s']:
-            return self._hold(TIMEOUT, f'no valid reference for {silent * 1e3:.0f} ms', sec,
-                              nanosec, measured)
+        timeout = self.params['reference_timeout_s']
+        if self._clock.monotonic() - self._last_reference > timeout:
+            return self._hold(TIMEOUT, f'no valid reference for more than {timeout * 1e3:.0f} ms',
+                              sec, nanosec, measured)
         stamp = stamp_seconds(sec, nanosec)
         changed = self.mode != RUNNING
-        if changed:
+        if changed or source != self._controlled_source:
+            # a (re)start, or another sensor took over with stamps of its own: fresh PIDs
+            # (and a dt that never spans two sources), joining the reference gently
             self._restart()
             self.resume.start(measured)
+            self._controlled_source = source
+        if changed:
             self.mode = RUNNING
+            self._released = ''
             self.status = (OK, 'tracking the reference')
         dt = self.params['nominal_period_s'] if self._previous_stamp is None else stamp - self._previous_stamp
         self._previous_stamp = stamp
@@ -228,30 +250,44 @@ class ControllerSupervisor:
         if changed:
             self._restart()
             self.mode = mode
+            if mode in (ESTOP, FAULT):
+                self._released = ''  # a release says what it released, not an older one
         self.status = (WARN if mode == WAITING else ERROR, f'valves closed: {reason}')
         return Cycle(mode, (0.0, 0.0), sec, nanosec, measured, self.reference, None, changed)
 
+    def _now_stamp(self) -> tuple[int, int]:
+        """(sec, nanosec) of the clock's now, for the cycles the supervisor makes itself."""
+        return split_ns(round(self._clock.stamp_now() * 1e9))
+
     # ---------------------------------------------------------------- time
     def watchdog(self) -> Cycle | None:
-        """Call at a fixed rate (a fifth of the measurement timeout) and after a refused
-        sample: a hold cycle when the valves must be closed now (measurements stopped, a
-        latch or a source conflict began), else None."""
-        sec, nanosec = split_ns(int(self._clock.stamp_now() * 1e9))
+        """Call at a fixed rate (a fifth of the measurement timeout), after every refused
+        sample, after ``reset`` and after ``refresh``. A hold cycle (stamped now) when the
+        valves must be closed now: a latch or a source conflict began, a latch was
+        released (WAITING), or no valid measurement has come for ``measurement_timeout_s``
+        while the valves are not otherwise known closed (repeated at every call while it
+        lasts: a lost best-effort zero is made good at the next tick). Else None."""
+        silent = (self._clock.monotonic() - self._last_measurement
+                  > self.params['measurement_timeout_s'])
         blocked = self._blocking_mode()
         if blocked is not None:
-            if self.mode != blocked[0]:
-                return self._hold(blocked[0], blocked[1], sec, nanosec)
+            if self.mode != blocked[0] or silent:
+                return self._hold(blocked[0], blocked[1], *self._now_stamp())
             self.status = (ERROR, f'valves closed: {blocked[1]}')
             return None
-        silent = self._clock.monotonic() - self._last_measurement
-        if silent > self.params['measurement_timeout_s'] and self.mode != WAITING:
-            reason = (f'no valid measurement for {silent * 1e3:.0f} ms' if math.isfinite(silent)
-                      else 'no valid measurement')
-            return self._hold(TIMEOUT, reason, sec, nanosec)
+        if self.mode in (ESTOP, FAULT):  # its latch or conflict was released
+            released = self._released or 'measurement source conflict cleared'
+            return self._hold(WAITING, f'{released}; resuming with the next valid samples',
+                              *self._now_stamp())
+        if silent and self.mode != WAITING:
+            timeout = self.params['measurement_timeout_s']
+            return self._hold(TIMEOUT, f'no valid measurement for more than {timeout * 1e3:.0f} ms',
+                              *self._now_stamp())
         return None
 
     def refresh(self) -> None:
-        """Low-rate housekeeping (with diagnostics): re-read the sources on the graph."""
+        """Low-rate housekeeping (with diagnostics): re-read the sources on the graph; a
+        measurement conflict is released here once it is over (then call ``watchdog``)."""
         now = self._clock.monotonic()
         self.measurements.refresh(now)
         self.references.refresh(now)
@@ -259,21 +295,27 @@ class ControllerSupervisor:
     # ---------------------------------------------------------------- latches
     def emergency_stop(self) -> Cycle:
         self.estop_latched = True
-        sec, nanosec = split_ns(int(self._clock.stamp_now() * 1e9))
-        return self._hold(ESTOP, 'emergency stop latched (call ~/reset to release)', sec, nanosec)
+        return self._hold(ESTOP, 'emergency stop latched (call ~/reset to release)',
+                          *self._now_stamp())
 
     def reset(self) -> tuple[bool, str]:
-        """Release a latched emergency stop and a resolved reference conflict; control
-        resumes (gently) with the next measurement."""
-        conflict = self.references.conflict is not None
-        if not self.estop_latched and not conflict:
+        """Release a latched emergency stop and a resolved reference conflict (both, or
+        neither: nothing is released while a reference conflict is still present). Control
+        resumes, gently, with the next valid samples; call ``watchdog`` for the WAITING
+        cycle that says so."""
+        reference_conflict = self.references.conflict is not None
+        if not self.estop_latched and not reference_conflict:
+            if self.measurements.conflict is not None:
+                return False, ('nothing to reset: the measurement source conflict is released '
+                               f'by itself once only one publisher has been left for '
+                               f'{SENSOR_CONFLICT_CLEAR_S:g} s')
             return False, 'nothing latched'
         why_not = self.references.reset()
         if why_not:
-            return False, f'reference conflict still present: {why_not}'
-        released = 'emergency stop' if self.estop_latched else 'reference conflict'
+            kept = ' (the emergency stop stays latched too)' if self.estop_latched else ''
+            return False, f'reference conflict still present: {why_not}{kept}'
+        released = [what for what, latched in (('emergency stop', self.estop_latched),
+                                               ('reference conflict', reference_conflict)) if latched]
         self.estop_latched = False
-        self._restart()
-        self.mode = WAITING
-        self.status = (WARN, f'{released} reset: resuming')
-        return True, f'{released} cleared'
+        self._released = ' and '.join(released) + ' reset'
+        return True, ' and '.join(released) + ' cleared'
