@@ -3,12 +3,13 @@
 <package format="3">
   <name>elbow_control</name>
   <version>0.2.0</version>
-  <description>The elbow's controller and references: the dual PID on the piston elongations (paper Fig. 4), its supervisor (modes, timeouts, latches, gentle return; no ROS import), the reference profiles, and controller_node and reference_node.</description>
+  <description>The elbow's controller and references: the dual PID on the piston elongations (paper Fig. 4), its supervisor (modes, timeouts, latches, gentle return; no ROS import), the reference profiles and joint trajectories, and controller_node and reference_node.</description>
   <maintainer email="elbow@example.com">elbow maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>elbow_msgs</exec_depend>
   <exec_depend>elbow_common</exec_depend>
@@ -17,6 +18,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>elbow_driver</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -19,6 +19,7 @@ from elbow_common.names import BASE_FRAME
 from elbow_common.node_main import ElbowNode, run
 from elbow_common.params import Param
 from elbow_common.qos import STATE_DEPTH, qos_params, stream_qos
+from elbow_common.stamps import split_ns
 from elbow_common.wire import Encoder, MalformedMessage, decode
 from elbow_control.supervisor import MODE_NAMES, ControllerSupervisor, Cycle, controller_params
 from elbow_fk import kinematics
@@ -32,10 +33,15 @@ def node_params() -> list[Param]:
 
 
 class ControllerNode(ElbowNode):
+    """``clock``: the supervisor's clock (stamps and timeouts; default: the node's ROS
+    clock and the OS monotonic clock; tests pass a FakeClock)."""
+
     node_name = 'controller_node'
 
-    def __init__(self, *, standalone: bool = True, **node_options):
+    def __init__(self, *, standalone: bool = True, clock=None, **node_options):
         super().__init__(self.node_name, node_params(), standalone=standalone, **node_options)
+        if clock is not None:
+            self.clock = clock
         p = self.params
         geometry = kinematics.Geometry.from_yaml(p['geometry_file'] or None)
         kinematics.check_workspace(geometry)
@@ -47,6 +53,7 @@ class ControllerNode(ElbowNode):
         self._state = ControllerState()
         self._state.header.frame_id = BASE_FRAME
         self._cycles = 0
+        self.received = {'measurements': 0, 'references': 0}  # samples, valid or not
 
         qos = stream_qos(p['qos_reliability'])
         self._duty_pub = self.create_publisher(DutyCycles, Topics.DUTY_CYCLES, qos)
@@ -62,6 +69,7 @@ class ControllerNode(ElbowNode):
         sup = self.supervisor
         self.diagnostics.values.update(
             mode=lambda: MODE_NAMES[sup.mode], resuming=lambda: sup.resume.joining,
+            received=self.received,
             reference_held_outside_limits=lambda: sup.extrapolator.held_outside_limits,
             parameter_changes=lambda: p.changes, last_parameter_change=lambda: p.last_change)
         self.diagnostics.on_report.append(self._refresh)
@@ -79,6 +87,7 @@ class ControllerNode(ElbowNode):
 
     # ---------------------------------------------------------------- inputs
     def _on_reference(self, data: bytes, source: bytes):
+        self.received['references'] += 1
         try:
             msg = decode(data)
         except MalformedMessage as exc:
@@ -88,6 +97,7 @@ class ControllerNode(ElbowNode):
             self._reject(reason, f'reference theta={msg.first!r} phi={msg.second!r} rad')
 
     def _on_measurement(self, data: bytes, source: bytes):
+        self.received['measurements'] += 1
         try:
             msg = decode(data)
         except MalformedMessage as exc:
@@ -163,7 +173,7 @@ class ControllerNode(ElbowNode):
     def close(self):
         """Last words: valves closed (if this never arrives, the plant's command timeout
         closes them)."""
-        sec, nanosec = divmod(self.clock.stamp_now_ns(), 1_000_000_000)
+        sec, nanosec = split_ns(round(self.clock.stamp_now() * 1e9))
         self._duty_pub.publish(self._encoder.encode(sec, nanosec, 0.0, 0.0))
 
 
