@@ -218,6 +218,15 @@ def test_every_rejection_is_counted_by_reason_and_never_propagated():
         assert {(d.sec, d.nanosec) for d in bench.duties[-len(good):]} == good
         assert all(math.isfinite(d.first) and abs(d.first) <= 1 and abs(d.second) <= 1
                    for d in bench.duties)
+        bench.ros.spin_until(lambda: len(bench.states) == len(bench.duties), what='every state')
+        for state in bench.states:  # no bad value in any state either
+            values = [state.reference_theta, state.reference_phi, state.measured_theta,
+                      state.measured_phi, *state.duty, *state.p_term, *state.i_term, *state.error]
+            assert all(math.isfinite(v) for v in values)
+            # the gentle return's reference, from the first measured pose to the valid one
+            assert state.mode == RUNNING and state.reference_theta == POSE[0]
+            assert POSE[1] - R(0.5) <= state.reference_phi <= POSE[1]
+        assert (bench.states[-1].reference_theta, bench.states[-1].reference_phi) == POSE
         want = {f'rejected_{k}': str(v) for k, v in expected.items()}
         want['rejected_total'] = str(sum(expected.values()))
         _, values = bench.diagnostic(lambda s, v: all(v.get(k) == n for k, n in want.items()),
@@ -409,6 +418,10 @@ BAD_GEOMETRIES = {
     'not_one_to_one.yaml': (lambda path: _write_geometry(path, base_points=[[0.025, 0.040, -0.030],
                                                                             [-0.025, 0.040, -0.030]]),
                             'not one-to-one'),
+    # both rods through one base point on the axis: theta cannot be reached or told apart
+    'unreachable.yaml': (lambda path: _write_geometry(path, rest_length=0.0,
+                                                      base_points=[[0.0, 0.0, -0.08]] * 2),
+                         'not one-to-one'),
 }
 
 

@@ -230,6 +230,32 @@ def test_reference_timeout_at_the_next_measurement_with_one_status_change():
     assert resumed.mode == RUNNING and fresh_first_cycle(resumed, rig.params)
 
 
+def test_only_bad_measurements_close_the_valves_after_the_timeout():
+    """Measurements keep coming, all of them refused: as if none came (the node calls the
+    watchdog after every refusal)."""
+    rig = running_rig()
+    answers = []
+    for _ in range(100):
+        rig.clock.advance(PERIOD)
+        assert rig.measure(math.nan, 0.5) == 'non_finite_measurement'
+        answers.append(rig.sup.watchdog())
+    assert answers[:49] == [None] * 49
+    closed = answers[50:]
+    assert all(c is not None and c.mode == TIMEOUT and c.duty == (0.0, 0.0) for c in closed)
+
+
+def test_only_bad_references_close_the_valves_after_the_reference_timeout():
+    rig = running_rig()
+    cycles = []
+    for k in range(700):
+        rig.clock.advance(PERIOD)
+        if k % 10 == 0:
+            assert rig.reference(0.0, R(100.0)) == 'reference_out_of_range'
+        cycles.append(rig.measure(*POSE))
+    assert all(c.mode == RUNNING and c.reference == POSE for c in cycles[:480])  # the last valid one
+    assert all(c.mode == TIMEOUT and c.duty == (0.0, 0.0) for c in cycles[520:])
+
+
 # ------------------------------------------------------------------------ ESTOP
 def test_emergency_stop_latches_until_reset_then_resumes_fresh():
     rig = running_rig()
