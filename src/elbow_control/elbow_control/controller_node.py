@@ -19,6 +19,7 @@ from elbow_common.names import BASE_FRAME
 from elbow_common.node_main import ElbowNode, run
 from elbow_common.params import Param
 from elbow_common.qos import STATE_DEPTH, qos_params, stream_qos
+from elbow_common.stamps import split_ns
 from elbow_common.wire import Encoder, MalformedMessage, decode
 from elbow_control.supervisor import MODE_NAMES, ControllerSupervisor, Cycle, controller_params
 from elbow_fk import kinematics
@@ -32,21 +33,27 @@ def node_params() -> list[Param]:
 
 
 class ControllerNode(ElbowNode):
+    """``clock``: the supervisor's clock (stamps and timeouts; default: the node's ROS
+    clock and the OS monotonic clock; tests pass a FakeClock)."""
+
     node_name = 'controller_node'
 
-    def __init__(self, *, standalone: bool = True, **node_options):
+    def __init__(self, *, standalone: bool = True, clock=None, **node_options):
         super().__init__(self.node_name, node_params(), standalone=standalone, **node_options)
+        if clock is not None:
+            self.clock = clock
         p = self.params
         geometry = kinematics.Geometry.from_yaml(p['geometry_file'] or None)
         kinematics.check_workspace(geometry)
         self.supervisor = ControllerSupervisor(
             p, geometry, self.clock, lambda topic: publishers_on(self, topic),
             Topics.MEASURED_ANGLES, Topics.REFERENCE_ANGLES)
-        p.on_change(lambda name, old, new: self.supervisor.parameters_changed([name]))
+        p.on_change(self._parameter_changed)
         self._encoder = Encoder(BASE_FRAME)
         self._state = ControllerState()
         self._state.header.frame_id = BASE_FRAME
         self._cycles = 0
+        self.received = {'measurements': 0, 'references': 0}  # samples, valid or not
 
         qos = stream_qos(p['qos_reliability'])
         self._duty_pub = self.create_publisher(DutyCycles, Topics.DUTY_CYCLES, qos)
@@ -57,18 +64,30 @@ class ControllerNode(ElbowNode):
                               STATE_DEPTH, raw=True)
         self.create_service(Trigger, '~/emergency_stop', self._on_estop)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_timer(p['measurement_timeout_s'] / 5.0, self._watchdog)
+        self._watchdog_timer = self.create_timer(self.watchdog_period_s, self._watchdog)
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
         sup = self.supervisor
         self.diagnostics.values.update(
             mode=lambda: MODE_NAMES[sup.mode], resuming=lambda: sup.resume.joining,
+            received=self.received,
             reference_held_outside_limits=lambda: sup.extrapolator.held_outside_limits,
             parameter_changes=lambda: p.changes, last_parameter_change=lambda: p.last_change)
         self.diagnostics.on_report.append(self._refresh)
         self._report()
 
+    @property
+    def watchdog_period_s(self) -> float:
+        """The watchdog's period: a fifth of measurement_timeout_s (followed at run time)."""
+        return self.params['measurement_timeout_s'] / 5.0
+
+    def _parameter_changed(self, name, old, new):
+        self.supervisor.parameters_changed([name])
+        if name == 'measurement_timeout_s':  # a tightened timeout is checked as often
+            self._watchdog_timer.timer_period_ns = round(self.watchdog_period_s * 1e9)
+
     # ---------------------------------------------------------------- inputs
     def _on_reference(self, data: bytes, source: bytes):
+        self.received['references'] += 1
         try:
             msg = decode(data)
         except MalformedMessage as exc:
@@ -78,6 +97,7 @@ class ControllerNode(ElbowNode):
             self._reject(reason, f'reference theta={msg.first!r} phi={msg.second!r} rad')
 
     def _on_measurement(self, data: bytes, source: bytes):
+        self.received['measurements'] += 1
         try:
             msg = decode(data)
         except MalformedMessage as exc:
@@ -147,13 +167,13 @@ class ControllerNode(ElbowNode):
 
     def _on_reset(self, request, response):
         response.success, response.message = self.supervisor.reset()
-        self._report()
+        self._watchdog()  # the WAITING cycle of a release, published at once
         return response
 
     def close(self):
         """Last words: valves closed (if this never arrives, the plant's command timeout
         closes them)."""
-        sec, nanosec = divmod(self.clock.stamp_now_ns(), 1_000_000_000)
+        sec, nanosec = split_ns(round(self.clock.stamp_now() * 1e9))
         self._duty_pub.publish(self._encoder.encode(sec, nanosec, 0.0, 0.0))
 
 
