@@ -449,9 +449,6 @@ def test_the_node_starts_waiting_with_valves_closed():
         assert values['mode'] == 'waiting' and values['rejected_total'] == '0'
 
 
-@pytest.mark.xfail(strict=True, reason='elbow_common.diagnostics publishes the level as an int '
-                   'where DiagnosticStatus.level is an octet: the wire carries a garbage byte '
-                   '(fix: DiagnosticStatus(level=bytes([self.level]), ...)); remove this mark then')
 def test_the_level_on_the_wire_is_the_nodes_level():
     with controller() as bench:
         status, _ = bench.diagnostic(lambda s, v: True)
