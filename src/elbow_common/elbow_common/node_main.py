@@ -29,7 +29,7 @@ from elbow_common import realtime
 from elbow_common.dds import use_dds_profile
 from elbow_common.names import GRAPH_NODE_NAMES
 from elbow_common.params import ConfigError, Param
-from elbow_common.parameter_files import check_parameter_files, unknown_sections
+from elbow_common.parameter_files import check_parameter_files, node_identity, unknown_sections
 
 _ARGS: dict[int, list[str]] = {}
 
@@ -146,11 +146,11 @@ def _process_values(argv, name: str) -> dict:
     return overlay(process_params(), given, 'process parameters')
 
 
-def _startup_problem(argv) -> str | None:
+def _startup_problem(argv, own_names) -> str | None:
     problem = check_parameter_files(argv)
     if problem:
         return problem
-    unknown = unknown_sections(argv, GRAPH_NODE_NAMES)
+    unknown = unknown_sections(argv, GRAPH_NODE_NAMES + tuple(own_names))
     if unknown:
         path, key = unknown[0]
         from elbow_common.params import close_match
@@ -174,8 +174,9 @@ def run_composed(node_factories: Sequence[Callable[..., ElbowNode]], argv=None) 
 def _run(factories, argv, composed: bool) -> int:
     argv = sys.argv if argv is None else argv
     label = 'elbow_container' if composed else getattr(factories[0], 'node_name', 'elbow')
+    own = [node_identity(argv, getattr(f, 'node_name', label))[0] for f in factories] + [label]
     # rcl's own parse errors come with a C log line and a traceback: check files first
-    problem = _startup_problem(argv)
+    problem = _startup_problem(argv, own)
     if problem is None:
         try:
             context = init(argv)

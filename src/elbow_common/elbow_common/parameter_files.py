@@ -14,10 +14,23 @@ both sides agree on which value a node gets and where it came from:
 from __future__ import annotations
 
 import fnmatch
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
+
+
+class RclLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading numbers as rcl's parameter parser reads them: YAML 1.1
+    wants a dot in a float, so PyYAML leaves ``1e-4`` or ``7e6`` a string where rcl reads a
+    double (a file with ``integration_step_s: 1e-4`` would be refused for a type it has)."""
+
+
+RclLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$'),
+    list('-+0123456789.'))
 
 
 def yaml_problem(exc: Exception) -> str:
@@ -33,7 +46,7 @@ def read_yaml_mapping(path: str | Path, what: str, error=ValueError) -> dict:
     (as ``what``, e.g. 'parameters file') if it cannot be read, parsed, or is no mapping."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
+        data = yaml.load(path.read_text(encoding='utf-8'), Loader=RclLoader)
     except OSError as exc:
         raise error(f'{path}: cannot read {what} ({exc.strerror})') from None
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
@@ -209,7 +222,7 @@ def parse_parameter_value(text: str):
         except ValueError:
             pass
     try:
-        value = yaml.safe_load(text)
+        value = yaml.load(text, Loader=RclLoader)
     except yaml.YAMLError:
         return text
     return text if value is None and stripped not in ('null', '~') else value

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+from elbow_common.hazards import MAX_ROD_SPEED_M_S, travel_mm
 from elbow_common.params import Param
 
 NS_PER_S = 1_000_000_000
@@ -73,12 +74,12 @@ class StampGuard:
 
 def stamp_params(what: str = 'samples') -> list[Param]:
     """The stamp limits of a consumer of ``what``: both are safety limits (tighten-only).
-    A sample is used only if it is at most ``max_stamp_age_s`` old: the arm moves at most
-    79 mm/s x that (full duty) while a decision is made on it (docs/safety.md)."""
+    A sample is used only if it is at most ``max_stamp_age_s`` old: the rods may have moved
+    by up to ``hazards.travel_mm`` of that age since it was taken (docs/safety.md)."""
     return [
         Param('max_stamp_age_s', 0.1, f'{what} whose header stamp is older than this are '
-              'refused [s]; safety limit (the rods move up to 79 mm/s x this meanwhile)',
-              (0.001, 0.2), tighten_only=True),
+              f'refused [s]; safety limit: the rods move up to {MAX_ROD_SPEED_M_S * 1e3:.0f} mm/s '
+              f'x this meanwhile ({travel_mm(0.1):.0f} mm at 0.1 s)', (0.001, 0.2), tighten_only=True),
         Param('max_stamp_lead_s', 0.01, f'{what} stamped further in the future than this are '
               'refused [s]; safety limit', (0.0, 0.1), tighten_only=True),
     ]

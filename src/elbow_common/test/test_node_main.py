@@ -60,3 +60,22 @@ def test_sigint_ends_cleanly_after_close():
             proc.kill()
     assert proc.returncode == 0, err
     assert 'probe closing' in out
+
+
+def test_a_section_for_the_node_under_its_own_name_is_fine(tmp_path):
+    """A driver of the user's own (any name) may have its section in a shared file."""
+    path = tmp_path / 'mine.yaml'
+    path.write_text('/**/arm_driver:\n  ros__parameters:\n    gain: 2.0\n'
+                    '/**/fk_node:\n  ros__parameters:\n    count: 4\n')
+    proc = subprocess.Popen([sys.executable, str(PROBE), '--ros-args', '-r', '__node:=arm_driver',
+                             '--params-file', str(path)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        line = ''
+        for line in proc.stderr:
+            if 'probe up' in line or 'error' in line:
+                break
+        assert 'probe up: gain=2.0 count=3' in line, line
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)

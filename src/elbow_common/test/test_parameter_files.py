@@ -118,3 +118,13 @@ def test_unreadable_and_malformed_files_are_one_line(tmp_path):
                                    "it's", [1.0, 2.0], [1, 2], ['a', 'b']])
 def test_parameter_values_round_trip_through_the_command_line_text(value):
     assert parse_parameter_value(format_parameter_value(value)) == value
+
+
+def test_numbers_read_as_rcl_reads_them(tmp_path):
+    path = tmp_path / 'numbers.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    a: 1e-4\n    b: 7E+6\n    c: 3\n    d: 2.5\n'
+                    "    e: '1e-4'\n    f: 1e\n")
+    argv = ['--ros-args', '--params-file', str(path)]
+    ours = {k: o.value for k, o in node_overrides(argv, 'fk_node').items()}
+    assert ours == rcl_view(argv, 'fk_node')
+    assert ours == {'a': 1e-4, 'b': 7e6, 'c': 3, 'd': 2.5, 'e': '1e-4', 'f': '1e'}

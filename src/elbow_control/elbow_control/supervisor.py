@@ -37,6 +37,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
+from elbow_common.hazards import MAX_ROD_SPEED_M_S, travel_mm
 from elbow_common.params import Param
 from elbow_common.sources import Publisher, SourceGuard
 from elbow_common.stamps import StampGuard, split_ns, stamp_params, stamp_seconds
@@ -73,8 +74,9 @@ def controller_params() -> list[Param]:
               '(0 = sqrt(kd/ki), kp/ki if kd = 0); tuned: 0.01 = Ti/5 (the automatic 0.05 s '
               'overshoots a 30 deg step by 1.1 deg, 0.01 s by 0.014 deg)', (0.0, 10.0)),
         Param('measurement_timeout_s', 0.05, 'with no valid measurement for this long the '
-              'valves are closed [s]; safety limit: the rods may travel up to 79 mm/s x this at '
-              'full duty meanwhile (4 mm at 0.05 s)', (0.005, 0.1), tighten_only=True),
+              f'valves are closed [s]; safety limit: the rods may travel up to '
+              f'{MAX_ROD_SPEED_M_S * 1e3:.0f} mm/s x this at full duty meanwhile '
+              f'({travel_mm(0.05):.0f} mm at 0.05 s)', (0.005, 0.1), tighten_only=True),
         Param('reference_timeout_s', 0.5, 'with no valid reference for this long the valves are '
               'closed [s]; also the oldest reference accepted; safety limit', (0.02, 2.0),
               tighten_only=True),

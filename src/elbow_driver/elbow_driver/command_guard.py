@@ -33,24 +33,13 @@ from typing import Callable, Sequence
 
 from elbow_common.latency import LatencyWindow
 from elbow_common.params import Param
+from elbow_common.hazards import MAX_ROD_SPEED_M_S, travel_mm
 from elbow_common.sources import Publisher, SourceGuard
 from elbow_common.stamps import StampGuard, stamp_params, stamp_seconds
 from elbow_common.status import ERROR, OK, WARN
 
-#: The fastest a rod of the shipped arm can move at full duty: the valve's full flow
-#: k sqrt(p_ext - p_tank) into the annulus, 80.3 mm/s (retracting under a load that pulls
-#: the rod in; 79 mm/s with no load, 60 mm/s extending; elbow_plant_sim.hydraulics.MODEL_PARAMS,
-#: checked by elbow_plant_sim/test). A limit on how long a stale or missing command may act
-#: is a limit on how far the rods may travel meanwhile: this speed x that limit.
-MAX_ROD_SPEED_M_S = 0.0803
-
 LATE_TICK_PERIODS = 1.5  # a sensor tick this many periods after the previous one is late
 CONFLICT_REASONS = ('second_source', 'source_conflict')
-
-
-def travel_mm(seconds: float) -> float:
-    """How far a rod can travel at full duty in ``seconds`` [mm] (the hazard figure)."""
-    return MAX_ROD_SPEED_M_S * seconds * 1e3
 
 
 def guard_params() -> list[Param]:

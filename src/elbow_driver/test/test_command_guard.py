@@ -11,7 +11,8 @@ import pytest
 from elbow_common.sources import short_gid
 from elbow_common.status import ERROR, OK, WARN
 from elbow_common.wire import MalformedMessage, decode
-from elbow_driver.command_guard import MAX_ROD_SPEED_M_S, guard_params, travel_mm
+from elbow_common.hazards import MAX_ROD_SPEED_M_S, travel_mm
+from elbow_driver.command_guard import guard_params
 from guard_rig import CONTROLLER, LIMITS, MAX_AGE, MAX_LEAD, OTHER, PERIOD, ROGUE, TIMEOUT, Rig
 
 NAN, INF = math.nan, math.inf

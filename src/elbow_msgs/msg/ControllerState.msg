@@ -2,14 +2,14 @@
 # Index 0 is piston 1, index 1 is piston 2.
 std_msgs/Header header   # stamp of the measurement this cycle acted on
 
-uint8 MODE_WAITING = 0   # no reference or no measurement yet: valves closed
+uint8 MODE_WAITING = 0   # no reference or no measurement yet, or just released (reset): valves closed
 uint8 MODE_RUNNING = 1   # tracking the reference
 uint8 MODE_TIMEOUT = 2   # measurements or references stopped: valves closed
 uint8 MODE_ESTOP = 3     # emergency stop latched: valves closed until reset
-uint8 MODE_FAULT = 4     # input rejected or conflicting publishers: valves closed
+uint8 MODE_FAULT = 4     # two sources of measurements or references: valves closed, latched
 uint8 mode
 
-float64 reference_theta   # [rad]
+float64 reference_theta   # [rad] the reference tracked (after a fault: the gentle return's)
 float64 reference_phi     # [rad]
 float64 measured_theta    # [rad]
 float64 measured_phi      # [rad]

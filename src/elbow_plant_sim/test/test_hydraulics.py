@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from elbow_common.params import defaults
-from elbow_driver.command_guard import MAX_ROD_SPEED_M_S
+from elbow_common.hazards import MAX_ROD_SPEED_M_S
 from elbow_fk.kinematics import Geometry, forward_kinematics, inverse_kinematics
 from elbow_plant_sim.hydraulics import MODEL_PARAMS, HydraulicPlant, PlantParams
 

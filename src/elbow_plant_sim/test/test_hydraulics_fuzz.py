@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from elbow_driver.command_guard import MAX_ROD_SPEED_M_S
+from elbow_common.hazards import MAX_ROD_SPEED_M_S
 from elbow_fk.kinematics import Geometry
 from elbow_plant_sim.hydraulics import HydraulicPlant, PlantParams
 
