@@ -83,3 +83,26 @@ def stamp_params(what: str = 'samples') -> list[Param]:
         Param('max_stamp_lead_s', 0.01, f'{what} stamped further in the future than this are '
               'refused [s]; safety limit', (0.0, 0.1), tighten_only=True),
     ]
+
+
+class Decimator:
+    """Which samples of a stream to republish at ``rate_hz`` (controller_state, the true
+    pose, joint_states): the first sample of each 1/rate_hz interval of stamp time. Nodes
+    that decimate the same stream at the same rate so pick the same samples, and their
+    decimated topics still pair up stamp for stamp. ``rate_hz`` 0: every sample."""
+
+    def __init__(self, rate_hz: float):
+        self._bucket: int | None = None
+        self.set_rate(rate_hz)
+
+    def set_rate(self, rate_hz: float) -> None:
+        self._period_ns = int(round(1e9 / rate_hz)) if rate_hz > 0 else 0
+
+    def due(self, sec: int, nanosec: int) -> bool:
+        if not self._period_ns:
+            return True
+        bucket = (sec * NS_PER_S + nanosec) // self._period_ns
+        if bucket == self._bucket:
+            return False
+        self._bucket = bucket
+        return True

@@ -19,7 +19,7 @@ from elbow_common.names import BASE_FRAME
 from elbow_common.node_main import ElbowNode, run
 from elbow_common.params import Param
 from elbow_common.qos import STATE_DEPTH, qos_params, stream_qos
-from elbow_common.stamps import split_ns
+from elbow_common.stamps import Decimator, split_ns
 from elbow_common.wire import Encoder, MalformedMessage, decode
 from elbow_control.supervisor import MODE_NAMES, ControllerSupervisor, Cycle, controller_params
 from elbow_fk import kinematics
@@ -27,8 +27,10 @@ from elbow_fk import kinematics
 
 def node_params() -> list[Param]:
     return controller_params() + qos_params() + diagnostics_params() + [
-        Param('state_every_n', 1, 'publish controller_state every n-th cycle (and at every '
-              'change of mode)', (1, 1000)),
+        Param('state_rate_hz', 100.0, 'controller_state is published at this rate (the first '
+              'cycle of each 1/rate interval of sample stamps) and at every change of mode [Hz]; '
+              '0 = every cycle. At 1 kHz its construction and publication cost more than the '
+              'control work itself (docs/performance.md)', (0.0, 10000.0)),
     ]
 
 
@@ -52,7 +54,7 @@ class ControllerNode(ElbowNode):
         self._encoder = Encoder(BASE_FRAME)
         self._state = ControllerState()
         self._state.header.frame_id = BASE_FRAME
-        self._cycles = 0
+        self._state_due = Decimator(p['state_rate_hz'])
         self.received = {'measurements': 0, 'references': 0}  # samples, valid or not
 
         qos = stream_qos(p['qos_reliability'])
@@ -84,6 +86,8 @@ class ControllerNode(ElbowNode):
         self.supervisor.parameters_changed([name])
         if name == 'measurement_timeout_s':  # a tightened timeout is checked as often
             self._watchdog_timer.timer_period_ns = round(self.watchdog_period_s * 1e9)
+        elif name == 'state_rate_hz':
+            self._state_due.set_rate(new)
 
     # ---------------------------------------------------------------- inputs
     def _on_reference(self, data: bytes, source: bytes):
@@ -118,8 +122,7 @@ class ControllerNode(ElbowNode):
             return self._report()
         f1, f2 = cycle.duty
         self._duty_pub.publish(self._encoder.encode(cycle.sec, cycle.nanosec, f1, f2))
-        self._cycles += 1
-        if cycle.mode_changed or self._cycles % self.params['state_every_n'] == 0:
+        if self._state_due.due(cycle.sec, cycle.nanosec) or cycle.mode_changed:
             self._state_pub.publish(self._fill_state(cycle))
         self._report()
 

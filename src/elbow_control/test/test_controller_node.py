@@ -130,6 +130,8 @@ class Bench:
 @contextmanager
 def controller(*params):
     args = ['--ros-args', '-p', 'diagnostics_period_s:=0.05']
+    if not any(p.startswith('state_rate_hz') for p in params):
+        args += ['-p', 'state_rate_hz:=0.0']  # a state for every cycle, unless a test decimates
     for p in params:
         args += ['-p', p]
     with InProcess(args) as ros:
@@ -310,23 +312,24 @@ def test_emergency_stop_and_reset_services():
 
 
 # ------------------------------------------------------------------------ decimation
-def test_state_every_n_with_a_state_at_every_mode_change():
-    with controller('state_every_n:=3') as bench:
+def test_state_at_its_rate_and_at_every_mode_change():
+    """At state_rate_hz the first cycle of each 1/rate interval of sample stamps is
+    published, and every cycle that changes the mode."""
+    with controller('state_rate_hz:=333.333333333') as bench:
         bench.reference(*POSE)
-        modes = []
         for k in range(10):
             bench.clock.advance(0.001)
             bench.measure(*POSE)
-            modes.append(bench.node.supervisor.mode)
         bench.call('emergency_stop')  # cycle 11: a mode change
         bench.ros.spin_until(lambda: len(bench.duties) == 11, what='the e-stop zero')
-        bench.ros.spin_until(lambda: len(bench.states) == 5, what='five states')
-        bench.ros.spin_for(20)
-        # cycle 1 (RUNNING: a change), 3, 6, 9 and the ESTOP one: never more
-        assert [s.mode for s in bench.states] == [RUNNING] * 4 + [ESTOP]
-        stamps = [(s.header.stamp.sec, s.header.stamp.nanosec) for s in bench.states]
         duty_stamps = [(d.sec, d.nanosec) for d in bench.duties]
-        assert stamps == [duty_stamps[i] for i in (0, 2, 5, 8, 10)]
+        buckets = [(sec * 10**9 + nanosec) // 3_000_000 for sec, nanosec in duty_stamps[:10]]
+        picked = [i for i, b in enumerate(buckets) if i == 0 or b != buckets[i - 1]] + [10]
+        bench.ros.spin_until(lambda: len(bench.states) == len(picked), what='the states')
+        bench.ros.spin_for(20)
+        assert [s.mode for s in bench.states] == [RUNNING] * (len(picked) - 1) + [ESTOP]
+        stamps = [(s.header.stamp.sec, s.header.stamp.nanosec) for s in bench.states]
+        assert stamps == [duty_stamps[i] for i in picked] and 4 <= len(picked) <= 5
         assert all(s.header.frame_id == 'elbow_base' for s in bench.states)
 
 
@@ -346,7 +349,7 @@ def test_an_integer_for_a_float_parameter_is_taken():
     ('kp', ParameterType.PARAMETER_DOUBLE, {'double_value': math.nan}),
     ('kp', ParameterType.PARAMETER_STRING, {'string_value': 'fast'}),
     ('antiwindup', ParameterType.PARAMETER_STRING, {'string_value': 'clamp'}),
-    ('state_every_n', ParameterType.PARAMETER_INTEGER, {'integer_value': 0}),
+    ('state_rate_hz', ParameterType.PARAMETER_DOUBLE, {'double_value': -1.0}),
     ('geometry_file', ParameterType.PARAMETER_STRING, {'string_value': '/tmp/other.yaml'}),
     ('qos_reliability', ParameterType.PARAMETER_STRING, {'string_value': 'reliable'}),
 ])

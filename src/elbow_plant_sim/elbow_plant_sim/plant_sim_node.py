@@ -17,6 +17,7 @@ from elbow_msgs.msg import ElbowAngles
 from elbow_common.node_main import run
 from elbow_common.params import Param
 from elbow_common.names import BASE_FRAME
+from elbow_common.stamps import Decimator
 from elbow_driver.driver_node import DriverNode
 from elbow_fk.kinematics import Geometry, check_workspace
 from elbow_plant_sim.hydraulics import MODEL_PARAMS, HydraulicPlant, PlantParams
@@ -28,9 +29,10 @@ def sim_params() -> list[Param]:
     return MODEL_PARAMS + [
         Param('random_seed', 42, 'seed of the sensor-noise generator: reproducible runs',
               (0, 2 ** 31 - 1), read_only=True),
-        Param('truth_every_n', 10, 'publish the true pose on ~/true_angles every n-th sample '
-              '(0 = never); simulator only, for evaluating the FK in the loop', (0, 100000),
-              read_only=True),
+        Param('truth_rate_hz', 100.0, 'publish the true pose on ~/true_angles at this rate (the '
+              'first sample of each 1/rate interval of stamps, as controller_state picks its '
+              'cycles: the two pair up by stamp) [Hz]; 0 = never. Simulator only, for judging '
+              'the FK in the loop', (0.0, 10000.0), read_only=True),
         Param('geometry_file', '', 'mechanism geometry YAML; empty = the shipped one',
               read_only=True),
     ]
@@ -76,8 +78,8 @@ class PlantSimNode(DriverNode):
     def __init__(self, *, standalone: bool = True, **node_options):
         super().__init__(self.node_name, sim_params(), SimulatedArm, standalone=standalone,
                          **node_options)
-        self._truth_every_n = self.params['truth_every_n']
-        self._samples = 0
+        rate = self.params['truth_rate_hz']
+        self._truth_due = Decimator(rate) if rate > 0 else None
         self._truth_pub = self.create_publisher(ElbowAngles, '~/true_angles', 10)
         self._truth = ElbowAngles()
         self._truth.header.frame_id = BASE_FRAME
@@ -88,8 +90,7 @@ class PlantSimNode(DriverNode):
             self.arm.set_payload({name: new})
 
     def after_sample(self, sec: int, nanosec: int) -> None:
-        self._samples += 1
-        if self._truth_every_n and self._samples % self._truth_every_n == 0:
+        if self._truth_due is not None and self._truth_due.due(sec, nanosec):
             theta, phi = self.arm.plant.pose  # the pose the sample was read at
             msg = self._truth
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec

@@ -31,7 +31,7 @@ def flex(probe, samples=40, duty=(-0.6, -0.6)):
 def test_the_node_declares_the_model_and_its_own_parameters():
     node_params = {p.name for p in sim_params()}
     model = {p.name for p in MODEL_PARAMS}
-    assert node_params - model == {'random_seed', 'truth_every_n', 'geometry_file'}
+    assert node_params - model == {'random_seed', 'truth_rate_hz', 'geometry_file'}
     everything = defaults(sim_params() + driver_params())
     own = set(everything) - model
     assert PlantParams.from_ros_params(everything, ignore=own) == PlantParams.defaults()
@@ -59,8 +59,9 @@ def test_payload_is_settable_at_run_time_and_the_state_is_kept():
         assert values_of(status)['at_end_stop'] == '[False, False]'
 
 
-def test_true_angles_every_nth_sample_with_its_stamp():
-    with InProcess(DRIVER_TEST_ARGS + ['-p', 'truth_every_n:=3']) as ros:
+def test_true_angles_at_its_rate_with_the_samples_stamp():
+    """At truth_rate_hz the first sample of each 1/rate interval of stamps goes out."""
+    with InProcess(DRIVER_TEST_ARGS + ['-p', 'truth_rate_hz:=333.333333333']) as ros:
         node, probe = start(ros)
         truth = []
         probe.probe.create_subscription(ElbowAngles, '/plant_sim_node/true_angles', truth.append, 10)
@@ -71,11 +72,15 @@ def test_true_angles_every_nth_sample_with_its_stamp():
             sample = probe.step()
             samples.append(sample)
             probe.send(-0.6, -0.5, stamp=stamp_of(sample))
-        ros.spin_until(lambda: len(truth) >= 3, 'three true poses')
+        period_ns = 3_000_000
+        buckets = [(s[0] * 10**9 + s[1]) // period_ns for s in map(stamp_of, samples)]
+        picked = [i for i, b in enumerate(buckets) if i == 0 or b != buckets[i - 1]]
+        assert 3 <= len(picked) <= 4  # 9 samples 1 ms apart: one in each 3 ms interval
+        ros.spin_until(lambda: len(truth) >= len(picked), 'the true poses')
         ros.spin_for(5)
-        assert [stamp_of(t) for t in truth] == [stamp_of(samples[i]) for i in (2, 5, 8)]
+        assert [stamp_of(t) for t in truth] == [stamp_of(samples[i]) for i in picked]
         geometry = Geometry.from_yaml()
-        for t, i in zip(truth, (2, 5, 8)):
+        for t, i in zip(truth, picked):
             assert t.header.frame_id == 'elbow_base'
             # the true pose of that sample: the sample is its lengths plus sensor noise
             true_lengths = inverse_kinematics(geometry, t.theta, t.phi)
