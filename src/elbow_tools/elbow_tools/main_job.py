@@ -28,7 +28,12 @@ from elbow_msgs.msg import ControllerState, Topics
 
 PLANT_TRUTH = '/plant_sim_node/true_angles'
 SETTLE_S = 1.0  # hold at the profile's first pose before starting it
-RECORDED = {**{'/' + t: ty for t, ty in graph_mod.TOPIC_TYPES.items()},
+# What the job records: the graph's state at display rates (controller_state and the true
+# pose at 100 Hz, references, diagnostics). --record-all adds the 1 kHz streams, at a cost:
+# on 2 cores the recorder's own subscriptions to them slow the loop it measures.
+STREAMS = {'/' + t: graph_mod.TOPIC_TYPES[t] for t in (Topics.PISTON_LENGTHS, Topics.MEASURED_ANGLES,
+                                                      Topics.DUTY_CYCLES)}
+RECORDED = {**{'/' + t: ty for t, ty in graph_mod.TOPIC_TYPES.items() if '/' + t not in STREAMS},
             '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
             PLANT_TRUTH: 'elbow_msgs/msg/ElbowAngles'}
 
@@ -51,6 +56,8 @@ def parse_args(argv=None):
     ap.add_argument('--realtime', action='store_true',
                     help='add config/realtime.yaml to every node (SCHED_FIFO, pinned CPUs; needs root)')
     ap.add_argument('--no-record', action='store_true', help='skip the MCAP recording')
+    ap.add_argument('--record-all', action='store_true',
+                    help='record the 1 kHz streams (piston_lengths, elbow_angles, duty_cycles) too')
     ap.add_argument('--quiet', action='store_true', help="don't stream the nodes' logs")
     return ap.parse_args(argv)
 
@@ -102,7 +109,8 @@ def run(args) -> dict:
     # An observer of its own (own context): the job may run inside a process that uses rclpy.
     obs = Observer('elbow_job')
     mcap_path = out / 'run.mcap'
-    recorder = None if args.no_record else McapRecorder(obs.node, RECORDED, mcap_path)
+    recorded = {**RECORDED, **(STREAMS if args.record_all else {})}
+    recorder = None if args.no_record else McapRecorder(obs.node, recorded, mcap_path)
     graph = LaunchedGraph(echo=not args.quiet)
     codes: dict = {}
     t_start = math.nan
@@ -191,42 +199,51 @@ def analyse(records, t_start: float) -> dict:
     # profile=None: motion is read off the recorded reference, whose clock started in
     # reference_node, not at the first controller_state recorded here.
     result = metrics.tracking_metrics(t, arrays['reference'], arrays['measured'], arrays['duty'])
-    periods = np.diff(t)
-    result['loop_rate_hz'] = float(len(t) - 1) / float(t[-1] - t[0]) if len(t) > 1 else 0.0
-    nominal = float(np.median(periods)) if len(periods) else 0.0
-    result['missed_or_late_cycles_fraction'] = float(np.mean(periods > 1.5 * nominal)) if len(periods) else 0.0
-    result['control_cycles'] = int(len(t))
+    result['controller_states'] = int(len(t))
     result['modes_seen'] = sorted({int(m) for m in arrays['modes']})
-    result.update(plant_diagnostics(records))
+    result.update(plant_diagnostics(records, t_start))
     result.update(fk_error_in_loop(records))
     return result
 
 
-def plant_diagnostics(records) -> dict:
-    """The plant's last /diagnostics figures: sensor-to-command latency measured where the
-    command arrives (now - stamp of the sample it was computed from), cycles, late cycles."""
-    last = None
-    for _, msg in records.get('/diagnostics', []):
-        for status in msg.status:
-            if status.name == 'plant_sim_node':
-                last = {kv.key: kv.value for kv in status.values}
-    if last is None:
+def plant_diagnostics(records, t_start: float) -> dict:
+    """The loop as the plant counted it over the profile (its /diagnostics from the first
+    report after t = 0 to the last): rate, control cycles late or missed (each once: a late
+    sensor tick, or no valid command answering the sample before the next tick), and the
+    sensor-to-command latency where the command arrives (its last window)."""
+    reports = [(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+                {kv.key: kv.value for kv in status.values})
+               for _, msg in records.get('/diagnostics', []) for status in msg.status
+               if status.name == 'plant_sim_node']
+    window = [(t, v) for t, v in reports if t >= t_start and 'cycles' in v]
+    if not reports:
         return {}
     out = {}
+    last = reports[-1][1]
     for key in ('latency_median_ms', 'latency_p99_ms', 'latency_max_ms'):
         if key in last:
             out['sensor_to_command_' + key] = float(last[key])
-    if 'cycles' in last and 'late_cycles' in last and int(last['cycles']):
-        out['plant_late_cycles_fraction'] = int(last['late_cycles']) / int(last['cycles'])
+    if len(window) >= 2:
+        (t0, first), (t1, final) = window[0], window[-1]
+        cycles = int(final['cycles']) - int(first['cycles'])
+        if cycles > 0 and t1 > t0:
+            out['loop_rate_hz'] = cycles / (t1 - t0)
+            out['control_cycles'] = cycles
+            out['missed_or_late_cycles_fraction'] = (
+                int(final['missed_cycles']) - int(first['missed_cycles'])) / cycles
+            out['plant_late_cycles_fraction'] = (
+                int(final['late_cycles']) - int(first['late_cycles'])) / cycles
     return out
 
 
 def fk_error_in_loop(records) -> dict:
-    """|measured (fk_node) - true (plant)| for samples with the same stamp [deg]."""
-    def by_stamp(topic):
-        return {(m.header.stamp.sec, m.header.stamp.nanosec): (m.theta, m.phi)
-                for _, m in records.get(topic, [])}
-    truth, measured = by_stamp(PLANT_TRUTH), by_stamp('/' + Topics.MEASURED_ANGLES)
+    """|measured (fk_node, as controller_state carries it) - true (plant)| for the samples
+    both carry (the two decimate the same stream by the same stamp intervals) [deg]."""
+    truth = {(m.header.stamp.sec, m.header.stamp.nanosec): (m.theta, m.phi)
+             for _, m in records.get(PLANT_TRUTH, [])}
+    measured = {(m.header.stamp.sec, m.header.stamp.nanosec): (m.measured_theta, m.measured_phi)
+                for _, m in records.get('/' + Topics.CONTROLLER_STATE, [])
+                if m.mode == ControllerState.MODE_RUNNING}
     common = sorted(set(truth) & set(measured))
     if not common:
         return {}
