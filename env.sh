@@ -50,5 +50,9 @@ done
 # on Fast DDS's defaults receives over shared memory, and one stopped there (Ctrl-Z on
 # an echo) can block the plant's publish() for 1 s at a time (docs/safety.md, Faults).
 export FASTDDS_DEFAULT_PROFILES_FILE="${FASTDDS_DEFAULT_PROFILES_FILE:-$_elbow_root/install$_elbow_suffix/elbow_common/share/elbow_common/config/fastdds_profile.xml}"
+# Jazzy's Fast DDS 2.14 reads the old name only (Kilted's 3.x warns when it is set)
+if [ "$_elbow_suffix" = "-jazzy" ]; then
+  export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$FASTDDS_DEFAULT_PROFILES_FILE}"
+fi
 export ELBOW_WORKSPACE="$_elbow_root"
 unset _elbow_root _elbow_site _elbow_libs _elbow_suffix _d

@@ -207,6 +207,24 @@ def elbow_graph(use_sim: bool = True, profile: str = 'trapezoid',
     return specs
 
 
+def executor_and_qos(deployment: str, executor: str | None = None,
+                     reliability: str | None = None) -> dict[str, dict]:
+    """``parameters`` for ``elbow_graph`` that give every process ``executor`` (a process
+    parameter: a node running alone declares it, a container holds it for its nodes) and
+    every node with a 1 kHz topic the QoS ``reliability`` (reference_node's topic is always
+    reliable); None leaves one alone."""
+    out: dict[str, dict] = {}
+    for node in NODES:
+        if reliability is not None and node.role != REFERENCE:
+            out.setdefault(node.name, {})['qos_reliability'] = reliability
+        composed = deployment == 'single_process' or (deployment == 'container' and node.role != PLANT)
+        if executor is not None and not composed:
+            out.setdefault(node.name, {})['executor'] = executor
+    if executor is not None and deployment != 'processes':
+        out[CONTAINER] = {'executor': executor}
+    return out
+
+
 def overrides_yaml(specs: list[ProcessSpec]) -> str:
     """One ROS parameters file holding the ``parameters`` of every process, a section per
     node (``/**/<node>``, so it applies in any namespace); '' if there are none."""

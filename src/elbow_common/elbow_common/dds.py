@@ -9,7 +9,7 @@ from pathlib import Path
 
 from rclpy.node import Node
 
-from elbow_common.sources import Publisher
+from elbow_common.sources import UNKNOWN, Publisher
 
 # DDS participant profile of every node: 2 s discovery lease, user data over UDP only (the file says why)
 FASTDDS_PROFILE = Path(__file__).resolve().parent / 'data' / 'fastdds_profile.xml'
@@ -26,7 +26,16 @@ def use_dds_profile() -> None:
     ``publish()`` for 1 s by stopping while it holds a shared-memory port's lock (a
     stopped ``ros2 topic echo`` included).
     """
-    os.environ.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', str(FASTDDS_PROFILE))
+    profile = os.environ.setdefault('FASTDDS_DEFAULT_PROFILES_FILE', str(FASTDDS_PROFILE))
+    if _fast_dds_2():  # Jazzy's fastrtps 2.14 reads the file from this name only
+        os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', profile)
+
+
+def _fast_dds_2() -> bool:
+    """Fast DDS 2.x (package fastrtps: Jazzy), not 3.x (package fastdds: Kilted), which
+    warns that the old variable is deprecated when it is set."""
+    from ament_index_python.resources import has_resource
+    return has_resource('packages', 'fastrtps') and not has_resource('packages', 'fastdds')
 
 
 def gid_key(gid) -> bytes:
@@ -64,10 +73,12 @@ class _WithSource:
     def __call__(self, *args):
         message, info = args if len(args) == 2 else args[0]
         gid = info.get('publisher_gid') if info else None
-        self._callback(message, gid_key(gid['data']) if gid else b'')
+        self._callback(message, gid_key(gid['data']) if gid else UNKNOWN,
+                       info.get('publication_sequence_number') if info else None)
 
 
 def subscribe_with_source(node: Node, msg_type, topic: str, callback, qos, *, raw: bool = False):
-    """``node.create_subscription`` whose ``callback(message, gid)`` also gets the GID of
-    the publisher that sent each sample (b'' if the middleware does not say)."""
+    """``node.create_subscription`` whose ``callback(message, gid, sequence)`` also gets the
+    GID of the publisher that sent each sample (``sources.UNKNOWN`` where the middleware does
+    not say: rclpy 7.1.6, Jazzy) and the writer's sequence number of the sample."""
     return node.create_subscription(msg_type, topic, _WithSource(callback), qos, raw=raw)

@@ -27,6 +27,13 @@ rule for one stream:
   GID), the next source takes over with a fresh stamp history.
 * Stamps are checked per source (``StampGuard``): a rogue's stamps can never make the
   genuine samples look out of order.
+* Where the middleware does not name the publisher of a sample (rclpy 7.1.6, Jazzy: no
+  ``publisher_gid`` in the message info), the source is ``UNKNOWN`` and the rule falls back
+  on the writer's sequence numbers, which only grow: a sample whose number is not above the
+  last one came from another writer. While the last one is live, that is a conflict (at most
+  one foreign sample is used first: one numbered above the genuine's); after it fell silent,
+  a restart. Named on the graph; a sensor conflict releases once one publisher has been left
+  alone on the graph for ``auto_clear_s``.
 
 The graph is read through an injected ``publishers()`` callable (GID and node name of each
 publisher on the topic), only off the normal path: a sample from an unexpected source, a
@@ -48,10 +55,14 @@ class Publisher:
     node: str  # fully qualified node name, for messages only
 
 
+UNKNOWN = b''  # a sample whose publisher the middleware does not name
+
+
 @dataclass
 class Conflict:
     heard: dict[bytes, float]  # every source heard since it began -> monotonic time last heard
     since: float  # monotonic time it was detected
+    alone_since: float | None = None  # one publisher left on the graph since (monotonic)
 
     @property
     def sources(self) -> tuple[bytes, ...]:
@@ -80,6 +91,7 @@ class SourceGuard:
         self.live_window_s = float(live_window_s)
         self.expected: bytes | None = None
         self._expected_heard = -math.inf
+        self._sequence: int | None = None  # UNKNOWN sources: the last sequence number heard
         self._stamps = self._fresh_stamps()
         self.conflict: Conflict | None = None
         self._names: dict[bytes, str] = {}
@@ -93,15 +105,18 @@ class SourceGuard:
 
     # ---------------------------------------------------------------- per sample
     def admit(self, source: bytes, sec: int, nanosec: int, now_stamp: float,
-              now_mono: float, advance: bool = True) -> str | None:
+              now_mono: float, advance: bool = True, sequence: int | None = None) -> str | None:
         """None if the sample may be used, else the reason it is refused:
         second_source (this sample started a conflict), source_conflict (a conflict is
         latched), previous_source_present (a newcomer waiting for its silent predecessor to
         leave the graph), or a stamp reason of the source's own history. ``advance=False``
-        checks the stamp without making it the newest (see ``StampGuard.check``)."""
+        checks the stamp without making it the newest (see ``StampGuard.check``).
+        ``sequence``: the writer's sequence number of the sample (used for UNKNOWN sources)."""
         if self.conflict is not None:
             self.conflict.heard[source] = now_mono
             return 'source_conflict'
+        if source == UNKNOWN:
+            return self._admit_unnamed(sec, nanosec, now_stamp, now_mono, advance, sequence)
         if source != self.expected:
             if self.expected is not None and self.expected in self._read_graph():
                 if now_mono - self._expected_heard <= self.live_window_s:
@@ -113,9 +128,24 @@ class SourceGuard:
         self._expected_heard = now_mono
         return self._stamps.check(sec, nanosec, now_stamp, advance)
 
+    def _admit_unnamed(self, sec, nanosec, now_stamp, now_mono, advance, sequence) -> str | None:
+        if self.expected != UNKNOWN:
+            self._take_over(UNKNOWN)
+        if sequence is not None and self._sequence is not None and sequence <= self._sequence:
+            # a writer's sequence numbers only grow: another writer sent this one
+            if now_mono - self._expected_heard <= self.live_window_s:
+                self.conflict = Conflict({UNKNOWN: now_mono}, now_mono)
+                self._read_graph()  # the names, for the diagnostic
+                return 'second_source'
+            self._stamps = self._fresh_stamps()  # the silent one was restarted: a new writer
+        self._sequence = sequence
+        self._expected_heard = now_mono
+        return self._stamps.check(sec, nanosec, now_stamp, advance)
+
     def _take_over(self, source: bytes) -> None:
         self.expected = source
         self._expected_heard = -math.inf
+        self._sequence = None
         self._stamps = self._fresh_stamps()
 
     def _read_graph(self) -> set[bytes]:
@@ -130,14 +160,24 @@ class SourceGuard:
         stream's conflict once it has been gone long enough, forgets an expected source
         that left the graph."""
         gids = self._read_graph()
-        if self.conflict is None:
-            if self.expected is not None and self.expected not in gids:
+        conflict = self.conflict
+        if conflict is None:
+            if self.expected not in (None, UNKNOWN) and self.expected not in gids:
                 self.expected = None  # it left: the next source takes over, stamps fresh
             return
-        if self.auto_clear_s is None or len(gids) > 1:
+        if len(gids) > 1:
+            conflict.alone_since = None
             return
-        others = [t for g, t in self.conflict.heard.items() if g not in gids]
-        if all(now_mono - t >= self.auto_clear_s for t in others):
+        if conflict.alone_since is None:
+            conflict.alone_since = now_mono
+        if self.auto_clear_s is None:
+            return
+        if UNKNOWN in conflict.heard:  # no names per sample: the graph alone says it is over
+            done = now_mono - conflict.alone_since >= self.auto_clear_s
+        else:
+            done = all(now_mono - t >= self.auto_clear_s
+                       for g, t in conflict.heard.items() if g not in gids)
+        if done:
             self._resolve(gids)
 
     def reset(self) -> str | None:
@@ -154,8 +194,11 @@ class SourceGuard:
         return None
 
     def _resolve(self, gids: set[bytes]) -> None:
+        unnamed = UNKNOWN in self.conflict.heard
         self.conflict = None
-        if len(gids) == 1:
+        if unnamed:
+            self._take_over(UNKNOWN)
+        elif len(gids) == 1:
             self._take_over(next(iter(gids)))
         else:
             self.expected = None
@@ -173,6 +216,9 @@ class SourceGuard:
         if self.conflict is None:
             return ''
         sources = self.conflict.sources
+        if UNKNOWN in sources:  # named by the graph: the middleware does not say who sent what
+            sources = tuple(g for g in self._names if g != UNKNOWN) or sources
+            sources = tuple(g for g in sources if g in self._read_graph()) or sources
         nodes = [self._names.get(g) for g in sources]
         second_graph = len(set(nodes)) < len(nodes) and None not in nodes
         text = f'{len(sources)} sources publish {self.stream}: {self.names(sources)}'

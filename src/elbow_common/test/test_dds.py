@@ -1,11 +1,13 @@
-"""Publisher identity: every sample comes with its publisher's GID, under both executors,
-and it is the GID the graph lists for that publisher."""
+"""Publisher identity: every sample comes with its publisher's GID (where rclpy gives it:
+Kilted; Jazzy's rclpy 7.1.6 does not) and its writer's sequence number, under both
+executors; the GID is the one the graph lists for that publisher."""
 
 import pytest
 from elbow_msgs.msg import PistonLengths
 from rclpy.qos import qos_profile_sensor_data
 
 from elbow_common.dds import publishers_on, subscribe_with_source
+from elbow_common.sources import UNKNOWN
 from elbow_common.testing import InProcess
 from elbow_common.wire import Encoder
 
@@ -16,21 +18,26 @@ def test_each_sample_carries_its_publishers_gid(executor, raw):
     with InProcess(executor=executor) as ros:
         listener = ros.probe('listener')
         got = []
-        subscribe_with_source(listener, PistonLengths, 'gid_test', lambda msg, gid: got.append((msg, gid)),
+        subscribe_with_source(listener, PistonLengths, 'gid_test',
+                              lambda msg, gid, seq: got.append((msg, gid, seq)),
                               qos_profile_sensor_data, raw=raw)
         talkers = [ros.probe(f'talker_{i}').create_publisher(PistonLengths, 'gid_test',
                                                              qos_profile_sensor_data) for i in range(2)]
         ros.spin_until(lambda: len(publishers_on(listener, 'gid_test')) == 2
                        and all(t.get_subscription_count() for t in talkers), 'discovery')
         encoder = Encoder('elbow_base')
-        seen = {}
-        for value, talker in enumerate(talkers):
+        for value, talker in enumerate(talkers * 2):
             talker.publish(encoder.encode(1, 0, float(value), 0.0))
-            ros.spin_until(lambda: len(got) > value, f'the sample of talker {value}')
-            seen[value] = got[-1][1]
+            ros.spin_until(lambda: len(got) > value, f'sample {value}')
+        gids = [g for _, g, _ in got]
+        sequences = [q for _, _, q in got]
         graph = {p.gid for p in publishers_on(listener, 'gid_test')}
-        assert len(set(seen.values())) == 2 and set(seen.values()) == graph
-        assert all(len(gid) == 16 for gid in seen.values())
+        if UNKNOWN in gids:  # rclpy without publisher_gid (Jazzy): every sample unnamed
+            assert set(gids) == {UNKNOWN}
+        else:
+            assert gids[0] == gids[2] != gids[1] == gids[3] and set(gids) == graph
+            assert all(len(gid) == 16 for gid in gids)
+        assert sequences[2] > sequences[0] and sequences[3] > sequences[1]  # per writer, growing
         assert isinstance(got[0][0], bytes) is raw
 
 

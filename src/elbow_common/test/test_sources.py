@@ -1,6 +1,6 @@
 """SourceGuard: one publisher per stream, judged by GID, with its own stamp history."""
 
-from elbow_common.sources import Publisher, SourceGuard
+from elbow_common.sources import UNKNOWN, Publisher, SourceGuard
 from elbow_common.stamps import StampGuard
 
 GENUINE, ROGUE, RESTARTED = b'\x01' * 16, b'\x02' * 16, b'\x03' * 16
@@ -132,3 +132,33 @@ def test_a_stalled_source_speaking_again_after_a_newcomer_makes_a_conflict():
     assert admit(guard, GENUINE, NOW + 0.6, mono=0.6) is None  # the stalled one is back
     assert admit(guard, ROGUE, NOW + 0.61, mono=0.61) == 'second_source'
     assert guard.conflict is not None
+
+
+
+# ------------------------------------------------------------- no publisher per sample (Jazzy)
+def test_unnamed_samples_are_judged_by_their_sequence_numbers():
+    graph = Graph(Publisher(GENUINE, '/plant_sim_node'), Publisher(ROGUE, '/rogue'))
+    guard = SourceGuard('piston_lengths', StampGuard(0.2, 0.01), graph, auto_clear_s=1.0)
+    for k in range(5):
+        assert guard.admit(UNKNOWN, *stamp(NOW + k * 1e-3), NOW + k * 1e-3, k * 1e-3, sequence=100 + k) is None
+    # a second writer starts at 1: below the genuine's numbers while the genuine is live
+    assert guard.admit(UNKNOWN, *stamp(NOW + 0.006), NOW + 0.006, 0.006, sequence=1) == 'second_source'
+    assert guard.admit(UNKNOWN, *stamp(NOW + 0.007), NOW + 0.007, 0.007, sequence=105) == 'source_conflict'
+    text = guard.describe_conflict()
+    assert '/plant_sim_node' in text and '/rogue' in text
+    graph.publishers = [Publisher(GENUINE, '/plant_sim_node')]
+    guard.refresh(0.5)
+    assert guard.conflict is not None  # alone on the graph since 0.5 s only
+    guard.refresh(1.6)
+    assert guard.conflict is None
+    assert guard.admit(UNKNOWN, *stamp(NOW + 1.6), NOW + 1.6, 1.6, sequence=900) is None
+
+
+def test_an_unnamed_writer_restarted_after_silence_takes_over():
+    graph = Graph(Publisher(GENUINE, '/plant_sim_node'), Publisher(RESTARTED, '/plant_sim_node'))
+    guard = SourceGuard('piston_lengths', StampGuard(0.2, 0.01), graph, auto_clear_s=1.0)
+    assert guard.admit(UNKNOWN, *stamp(NOW), NOW, 0.0, sequence=5000) is None
+    # silent for 1 s (the old one died), then numbers from 1 again with older stamps allowed
+    assert guard.admit(UNKNOWN, *stamp(NOW + 0.9), NOW + 1.0, 1.0, sequence=1) is None
+    assert guard.conflict is None
+    assert guard.admit(UNKNOWN, *stamp(NOW + 0.901), NOW + 1.001, 1.001, sequence=2) is None

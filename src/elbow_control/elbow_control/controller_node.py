@@ -90,23 +90,25 @@ class ControllerNode(ElbowNode):
             self._state_due.set_rate(new)
 
     # ---------------------------------------------------------------- inputs
-    def _on_reference(self, data: bytes, source: bytes):
+    def _on_reference(self, data: bytes, source: bytes, sequence: int | None):
         self.received['references'] += 1
         try:
             msg = decode(data)
         except MalformedMessage as exc:
             return self._reject('malformed', str(exc))
-        reason = self.supervisor.on_reference(source, msg.sec, msg.nanosec, msg.first, msg.second)
+        reason = self.supervisor.on_reference(source, msg.sec, msg.nanosec, msg.first, msg.second,
+                                              sequence)
         if reason:
             self._reject(reason, f'reference theta={msg.first!r} phi={msg.second!r} rad')
 
-    def _on_measurement(self, data: bytes, source: bytes):
+    def _on_measurement(self, data: bytes, source: bytes, sequence: int | None):
         self.received['measurements'] += 1
         try:
             msg = decode(data)
         except MalformedMessage as exc:
             return self._reject('malformed', str(exc))
-        result = self.supervisor.on_measurement(source, msg.sec, msg.nanosec, msg.first, msg.second)
+        result = self.supervisor.on_measurement(source, msg.sec, msg.nanosec, msg.first, msg.second,
+                                                sequence)
         if isinstance(result, str):
             return self._reject(result, f'measured theta={msg.first!r} phi={msg.second!r} rad')
         self._publish(result)

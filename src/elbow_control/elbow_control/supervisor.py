@@ -166,10 +166,13 @@ class ControllerSupervisor:
             self.law.set_gains(gains_from(p))  # bumpless in ki: the integral term is kept
 
     # ---------------------------------------------------------------- inputs
-    def on_reference(self, source: bytes, sec: int, nanosec: int, theta: float, phi: float) -> str | None:
-        """A reference sample; None if taken, else the reason it was refused."""
+    def on_reference(self, source: bytes, sec: int, nanosec: int, theta: float, phi: float,
+                     sequence: int | None = None) -> str | None:
+        """A reference sample; None if taken, else the reason it was refused. ``source``:
+        the publisher's GID, ``sequence``: the writer's sequence number (SourceGuard)."""
         clock = self._clock
-        reason = self.references.admit(source, sec, nanosec, clock.stamp_now(), clock.monotonic())
+        reason = self.references.admit(source, sec, nanosec, clock.stamp_now(), clock.monotonic(),
+                                       sequence=sequence)
         if reason is None and not (math.isfinite(theta) and math.isfinite(phi)):
             reason = 'non_finite_reference'
         if reason is None and not (self._th_lo <= theta <= self._th_hi
@@ -183,13 +186,14 @@ class ControllerSupervisor:
         return None
 
     def on_measurement(self, source: bytes, sec: int, nanosec: int, theta: float,
-                       phi: float) -> Cycle | str:
+                       phi: float, sequence: int | None = None) -> Cycle | str:
         """A measured pose: the cycle to publish, or the reason the sample was refused (a
         refused sample from a second source also ends in a FAULT cycle, published by
         ``watchdog``, which the node calls after every refusal; nothing else is published
         for a refused sample)."""
         clock = self._clock
-        reason = self.measurements.admit(source, sec, nanosec, clock.stamp_now(), clock.monotonic())
+        reason = self.measurements.admit(source, sec, nanosec, clock.stamp_now(), clock.monotonic(),
+                                         sequence=sequence)
         if reason is None and not (math.isfinite(theta) and math.isfinite(phi)):
             reason = 'non_finite_measurement'
         tol = MEASUREMENT_TOLERANCE_RAD

@@ -131,16 +131,18 @@ class CommandGuard:
             self._close(self.commanders.describe_conflict() + '; call ~/reset once only one is left')
 
     # ---------------------------------------------------------------- commands
-    def on_command(self, source: bytes, sec: int, nanosec: int, f1: float, f2: float) -> str | None:
+    def on_command(self, source: bytes, sec: int, nanosec: int, f1: float, f2: float,
+                   sequence: int | None = None) -> str | None:
         """One received command; None if it is valid (applied, unless a latch holds the
-        valves closed), else the reason it was refused (counted in ``rejected``)."""
+        valves closed), else the reason it was refused (counted in ``rejected``). ``source``
+        is the publisher's GID, ``sequence`` the writer's sequence number (SourceGuard)."""
         now_stamp, now_mono = self._clock.stamp_now(), self._clock.monotonic()
         finite = math.isfinite(f1) and math.isfinite(f2)
         in_range = finite and abs(f1) <= 1.0 and abs(f2) <= 1.0
         closing = f1 == 0.0 and f2 == 0.0
         # only a command that will be applied, and opens the valves, becomes the newest stamp
         reason = self.commanders.admit(source, sec, nanosec, now_stamp, now_mono,
-                                       advance=in_range and not closing)
+                                       advance=in_range and not closing, sequence=sequence)
         if reason == 'out_of_order' and closing:
             reason = None
         if reason is None and not finite:

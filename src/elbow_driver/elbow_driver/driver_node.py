@@ -111,13 +111,14 @@ class DriverNode(ElbowNode):
         self._apply()
         self.diagnostics.values.update(self.arm.status())
 
-    def _on_command(self, data: bytes, source: bytes) -> None:
+    def _on_command(self, data: bytes, source: bytes, sequence: int | None) -> None:
         try:
             msg = decode(data)
         except MalformedMessage as exc:
             reason, detail = self.guard.on_malformed(), str(exc)
         else:
-            reason = self.guard.on_command(source, msg.sec, msg.nanosec, msg.first, msg.second)
+            reason = self.guard.on_command(source, msg.sec, msg.nanosec, msg.first, msg.second,
+                                           sequence)
             detail = f'f1={msg.first!r} f2={msg.second!r} stamp {msg.sec}.{msg.nanosec:09d}'
         self._apply()
         if reason:

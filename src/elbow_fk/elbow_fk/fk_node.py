@@ -70,7 +70,7 @@ class FkNode(ElbowNode):
         if self.sources.conflict is not None:
             self.diagnostics.set(ERROR, f'dropping piston lengths: {self.sources.describe_conflict()}')
 
-    def _on_lengths(self, data: bytes, source: bytes):
+    def _on_lengths(self, data: bytes, source: bytes, sequence: int | None):
         started = time.perf_counter()
         try:
             msg = decode(data)
@@ -78,7 +78,7 @@ class FkNode(ElbowNode):
             return self._reject('malformed', str(exc))
         clock = self.clock
         reason = self.sources.admit(source, msg.sec, msg.nanosec, clock.stamp_now(),
-                                    clock.monotonic())
+                                    clock.monotonic(), sequence=sequence)
         if reason is None:
             theta, phi, reason = self.solver.solve(msg.first, msg.second)
         if reason:

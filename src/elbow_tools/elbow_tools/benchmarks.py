@@ -2,13 +2,15 @@
 
 One command runs, side by side in one invocation (interleaved, ``--repeats`` rounds):
 
-* for every configuration (executor x QoS reliability of the sensor/command topics):
-  the graph (plant_sim_node, fk_node, controller_node, reference_node as separate
-  processes, the trapezoids repeated forever) for ``--duration`` s after a warm-up, and a
-  bare DDS ping-pong (``elbow_tools.pingpong``) with the same executor and QoS;
+* for every configuration ``[DEPLOYMENT:]EXECUTOR/RELIABILITY[@VARIANT]``: the graph
+  (plant_sim_node, fk_node, controller_node, reference_node; the trapezoids repeated
+  forever) in its deployment -- ``processes`` (one process per node, the graph of `ros2 run`),
+  ``container`` (reference, fk and controller in elbow_container, the plant in its own),
+  ``single_process`` (all four in one) -- for ``--duration`` s after a warm-up, and a bare DDS
+  ping-pong (``elbow_tools.pingpong``) with the same executor and QoS, once per round;
 * once: the lower bounds that need no DDS -- the offline loop (``elbow_eval.offline_loop``,
-  the same core classes) per cycle, and the nodes' own callbacks called in-process
-  (``--callbacks``, in a subprocess under a private namespace so nothing reaches the graph).
+  the same core classes) per cycle, and the nodes' work through their cores in-process
+  (``--callbacks``, in a subprocess).
 
 Per graph configuration, measured over the window [warm-up end, warm-up end + duration]:
 
@@ -17,17 +19,14 @@ Per graph configuration, measured over the window [warm-up end, warm-up end + du
                      (plant_sim_node diagnostics missed_cycles), each once: its sensor tick
                      was late (timer period > 1.5 nominal; also shown alone: plant late), or
                      no valid command answering its sample arrived before the next tick
-  seen outside       the same from outside: gaps in the header stamps of /controller_state
-                     (one per control cycle, stamp = the sensor sample's) at the benchmark's
-                     own subscriber; a gap of g periods (> 1.5) counts g - 1. It also counts
-                     what that subscriber (normal priority, not pinned) itself misses
   latency            sensor-to-command latency where the command arrives (plant
                      diagnostics latency_*: now - stamp of the sample the command came from).
                      The node keeps the last 5000 samples, so the run is read as back-to-back
                      5000-sample windows: median = median of the window medians, p99 = the
                      WORST window p99 (an upper bound of the whole-run p99)
   fk processing      fk_node diagnostics processing_* (perf_counter around its callback), same windows
-  CPU                per node, (utime + stime) from /proc/<pid>/stat over the window, % of one core
+  CPU                per process, (utime + stime) from /proc/<pid>/stat over the window, % of
+                     one core; loop CPU per cycle = all processes together / sensor cycles
   vs ping-pong       latency median / (3 hops x RTT median / 2): 1.0 would be a graph that
                      costs no more than three bare DDS hops
 
@@ -35,8 +34,8 @@ The machine is noisy (shared): the load average and the machine's total CPU use 
 recorded per configuration; compare configurations within one invocation, by ratio.
 
     python -m elbow_tools.benchmarks [--duration 20] [--json out.json] [--repeats 1]
-        [--configs events/best_effort,single_threaded/reliable,...] [--pingpong-duration 10]
-        [--offline-duration 5] [--no-callbacks] [--rate 1000]
+        [--configs container:events/best_effort,processes:events/best_effort@rt,...]
+        [--pingpong-duration 10] [--offline-duration 5] [--no-callbacks] [--rate 1000]
 """
 
 from __future__ import annotations
@@ -58,7 +57,10 @@ from datetime import datetime
 EXECUTORS = ('events', 'single_threaded')
 RELIABILITIES = ('best_effort', 'reliable')
 # the four executor x QoS pairs, then the default pair again with config/realtime.yaml
-DEFAULT_CONFIGS = tuple(f'{e}/{q}' for q in RELIABILITIES for e in EXECUTORS) + ('events/best_effort@rt',)
+DEPLOYMENTS = ('processes', 'container', 'single_process')
+# the three deployments on the default executor and QoS, then the same with config/realtime*.yaml
+DEFAULT_CONFIGS = tuple(f'{d}:events/best_effort' for d in DEPLOYMENTS) + tuple(
+    f'{d}:events/best_effort@rt' for d in DEPLOYMENTS)
 LOOP_TOPICS = ('/piston_lengths', '/elbow_angles', '/duty_cycles')
 HOPS = 3  # plant -> fk -> controller -> plant
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -139,33 +141,15 @@ def realtime_refused() -> str | None:
 # ------------------------------------------------------------------------------ observer
 class LoopWatch:
     """The benchmark's view of the graph: an ``Observer`` on the EventsExecutor (a fraction
-    of SingleThreadedExecutor's CPU per message: the 1 kHz /controller_state must not load
-    the machine it measures) and the header stamps of /controller_state, taken raw."""
+    of SingleThreadedExecutor's CPU per message) that takes only /diagnostics: the loop is
+    judged by the plant's own counters, never by what a subscriber of its topics sees."""
 
     def __init__(self):
-        from elbow_msgs.msg import ControllerState
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-
         from elbow_tools.observer import Observer
         self.obs = Observer('elbow_bench', executor='events')
         self.node = self.obs.node
-        self.recording = False
-        self.stamps: list[int] = []  # header stamp [ns] of each control cycle seen
-        self.arrivals: list[int] = []  # our receive time [ns], same index
-        self._unpack = struct.Struct('<iI').unpack_from
-        self.node.create_subscription(ControllerState, '/controller_state', self._on_state,
-                                      QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
-                                      raw=True)
-
-    def _on_state(self, raw: bytes):
-        if self.recording:
-            sec, nsec = self._unpack(raw, 4)  # after the 4-byte CDR encapsulation header
-            self.stamps.append(sec * 1_000_000_000 + nsec)
-            self.arrivals.append(time.time_ns())
 
     def reset(self):
-        self.recording = False
-        self.stamps, self.arrivals = [], []
         self.obs.diagnostics.clear()
 
     def diagnostics_of(self, name: str, since: float = -math.inf, until: float = math.inf):
@@ -218,25 +202,6 @@ def windowed(diags: list[tuple[float, dict]], prefix: str, start_samples: int) -
             'windows': len(medians)}
 
 
-def control_cycle_stats(stamps_ns: list[int], arrivals_ns: list[int], period_s: float) -> dict:
-    import numpy as np
-    if len(stamps_ns) < 2:
-        return {'control_cycles': len(stamps_ns)}
-    stamps = np.unique(np.asarray(stamps_ns, dtype=np.int64))
-    gaps = np.diff(stamps) * 1e-9 / period_s  # in periods
-    late = gaps > 1.5
-    missing = float(np.sum(np.maximum(np.rint(gaps[late]) - 1.0, 1.0)))
-    expected = len(stamps) + missing
-    observed = (np.asarray(arrivals_ns, dtype=np.int64) - np.asarray(stamps_ns, dtype=np.int64)) * 1e-6
-    return {'control_cycles': int(len(stamps)), 'late_or_missed': int(missing),
-            'late_or_missed_fraction': missing / expected if expected else 0.0,
-            'longest_gap_ms': float(gaps.max() * period_s * 1e3),
-            'control_rate_hz': float((len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)),
-            # sensor sample -> controller_state in this process: also 3 hops, whole run
-            'sensor_to_state_median_ms': float(np.median(observed)),
-            'sensor_to_state_p99_ms': float(np.percentile(observed, 99))}
-
-
 def loop_cycle_stats(first: dict, last: dict) -> dict:
     """Late or missed control cycles where the loop closes, between two plant diagnostics
     reports: ``missed_cycles`` counts each cycle once whose sensor tick was late (> 1.5
@@ -268,15 +233,14 @@ def variant_env(args, variant: str) -> dict | None:
     return env
 
 
-def run_graph_config(obs: LoopWatch, executor: str, reliability: str, args, log,
+def run_graph_config(obs: LoopWatch, deployment: str, executor: str, reliability: str, args, log,
                      variant: str = '') -> dict:
     from elbow_bringup import graph as graph_mod
     from elbow_common.parameter_files import parse_parameter_value
     from elbow_tools.launcher import LaunchedGraph
 
-    common = {'executor': executor, 'qos_reliability': reliability}
-    extra = {name: dict(common) for name in graph_mod.NODE_NAMES}
-    extra['reference_node']['trapezoid_repeats'] = 0  # the Fig. 12 trapezoids, forever
+    extra = graph_mod.executor_and_qos(deployment, executor, reliability)
+    extra.setdefault('reference_node', {})['trapezoid_repeats'] = 0  # the Fig. 12 trapezoids, forever
     if args.rate:
         extra['plant_sim_node']['sensor_rate_hz'] = float(args.rate)
     variant_params = [f'{k}={v}' for k, v in args.variants.get(variant, {}).items() if '.' in k]
@@ -285,21 +249,18 @@ def run_graph_config(obs: LoopWatch, executor: str, reliability: str, args, log,
         node, _, param = key.partition('.')
         for name in graph_mod.NODE_NAMES if node == '*' else (node,):
             extra.setdefault(name, {})[param] = parse_parameter_value(value)
-    specs = graph_mod.elbow_graph(parameters=extra, realtime=is_realtime(variant))
-    reference = next(s for s in specs if graph_mod.REFERENCE in s.roles)
-    loop = [s for s in specs if s is not reference]
-    period = 1.0 / float(extra['plant_sim_node'].get('sensor_rate_hz', 1000.0))
+    specs = graph_mod.elbow_graph(parameters=extra, realtime=is_realtime(variant), deployment=deployment)
 
     obs.wait_for(lambda: all(obs.publishers(t) == 0 for t in LOOP_TOPICS + ('/reference_angles',)),
                  30.0, 'the previous graph to leave the DDS graph')
     obs.reset()
     graph = LaunchedGraph(echo=False, env=variant_env(args, variant))
-    result: dict = {'config': config_name(executor, reliability, variant)}
+    result: dict = {'config': config_name(deployment, executor, reliability, variant),
+                    'deployment': deployment, 'processes': [spec.name for spec in specs]}
     try:
-        graph.start(loop)
+        graph.start(specs)
         obs.wait_for(lambda: all(obs.node.count_publishers(t) >= 1 and obs.node.count_subscribers(t) >= 1
                                  for t in LOOP_TOPICS), 60.0, 'loop connected', graph)
-        graph.start([reference])
         obs.wait_for(lambda: any(v.get('mode') == 'running'
                                  for _, v in obs.diagnostics_of('controller_node')),
                      60.0, 'controller running', graph)
@@ -312,13 +273,11 @@ def run_graph_config(obs: LoopWatch, executor: str, reliability: str, args, log,
         t0 = time.time()
         plant_before = obs.diagnostics_of('plant_sim_node')
         fk_before = obs.diagnostics_of('fk_node')
-        obs.recording = True
         deadline = t0 + args.duration
         while time.time() < deadline:
             if graph.early_exits:
                 raise RuntimeError(f'node(s) exited early: {graph.early_exits}')
             time.sleep(min(0.1, max(0.0, deadline - time.time())))
-        obs.recording = False
         t1 = time.time()
         cpu1 = {name: proc_cpu_seconds(pid) for name, pid in pids.items()}
         own1 = proc_cpu_seconds(os.getpid())
@@ -353,12 +312,11 @@ def run_graph_config(obs: LoopWatch, executor: str, reliability: str, args, log,
     result['latency'] = windowed(plant, 'latency', start_lat)
     result['fk_processing'] = windowed(fk, 'processing', start_fk)
     result['fk_compute'] = windowed(fk, 'compute', start_fk)
-    result.update(control_cycle_stats(obs.stamps, obs.arrivals, period))
     result['cpu_percent'] = {name: (100.0 * (cpu1[name] - cpu0[name]) / wall
                                     if cpu0[name] is not None and cpu1[name] is not None else None)
                              for name in pids}
-    loop_cpu = [v for n, v in result['cpu_percent'].items() if n != 'reference_node' and v is not None]
-    result['cpu_percent_loop_total'] = sum(loop_cpu)
+    # every process of the graph, the reference included (a container holds it): the same work
+    result['cpu_percent_loop_total'] = sum(v for v in result['cpu_percent'].values() if v is not None)
     rate = result.get('sensor_rate_hz')
     if rate:  # CPU time per sensor cycle [us]: the figure to set against the offline loop's
         result['cpu_us_per_cycle'] = {n: (v * 1e4 / rate if v is not None else None)
@@ -406,7 +364,7 @@ def run_pingpong(executor: str, reliability: str, args, log, variant: str = '') 
     finally:
         graph.stop()
     result = json.loads(line.split(RESULT_PREFIX, 1)[1])
-    result['config'] = config_name(executor, reliability, variant)
+    result['config'] = pingpong_name(executor, reliability, variant)
     result['load_average'] = load0
     # over the recording window (steady state); per message: one take + one publish (pong)
     result['cpu_percent'] = {n: 100.0 * (cpu1[n] - cpu0[n]) / wall for n in pids}
@@ -591,28 +549,32 @@ def _f(value, fmt='{:.3f}'):
     return 'n/a' if value is None or (isinstance(value, float) and math.isnan(value)) else fmt.format(value)
 
 
+def _cpu_cells(cpu: dict) -> str:
+    return ', '.join(f"{name} {_f(value, '{:.0f}')}" for name, value in cpu.items())
+
+
 def table(report: dict) -> str:
     """The markdown table (one row per configuration) and the lower-bound lines."""
-    rows = ['| config | sensor rate [Hz] | late/missed cycles [%] (seen outside) | plant late ticks [%] | '
-            'latency median / p99 [ms] | fk processing median / p99 [us] (of which before publish) | '
-            'CPU plant / fk / controller / reference [% core] | ping-pong RTT median / p99 [ms] | '
-            'latency / (3 x RTT/2) | load (1 min) |',
-            '|' + '---|' * 10]
+    rows = ['| deployment:executor/QoS[@variant] | sensor rate [Hz] | late/missed cycles [%] | '
+            'plant late ticks [%] | latency median / p99 [ms] | fk processing median / p99 [us] '
+            '(of which before publish) | CPU per process [% of a core] | loop CPU per cycle [us] | '
+            'ping-pong RTT median / p99 [ms] | latency / (3 x RTT/2) | load (1 min) |',
+            '|' + '---|' * 11]
     for config, r in report['graph'].items():
         lat, fkp, cpu = r.get('latency', {}), r.get('fk_processing', {}), r.get('cpu_percent', {})
         fkc = r.get('fk_compute', {})
-        pp = report.get('pingpong', {}).get(config, {})
+        pp = report.get('pingpong', {}).get(config.split(':', 1)[1], {})
         rows.append(
             f"| {config} | {_f(r.get('sensor_rate_hz'), '{:.1f}')} "
             f"| {_f(100 * r['loop_late_or_missed_fraction'] if 'loop_late_or_missed_fraction' in r else None, '{:.3f}')} "
-            f"({_f(100 * r['late_or_missed_fraction'] if 'late_or_missed_fraction' in r else None, '{:.3f}')}) "
             f"| {_f(100 * r['plant_late_fraction'] if 'plant_late_fraction' in r else None, '{:.3f}')} "
             f"| {_f(lat.get('median_ms'))} / {_f(lat.get('p99_ms'))} "
             f"| {_f(1e3 * fkp['median_ms'] if 'median_ms' in fkp else None, '{:.1f}')} / "
             f"{_f(1e3 * fkp['p99_ms'] if 'p99_ms' in fkp else None, '{:.1f}')} "
             f"({_f(1e3 * fkc['median_ms'] if 'median_ms' in fkc else None, '{:.1f}')} / "
             f"{_f(1e3 * fkc['p99_ms'] if 'p99_ms' in fkc else None, '{:.1f}')}) "
-            f"| {' / '.join(_f(cpu.get(n), '{:.0f}') for n in ('plant_sim_node', 'fk_node', 'controller_node', 'reference_node'))} "
+            f"| {_cpu_cells(cpu)} "
+            f"| {_f(r.get('cpu_us_per_cycle_loop_total'), '{:.0f}')} "
             f"| {_f(pp.get('rtt_median_ms'))} / {_f(pp.get('rtt_p99_ms'))} "
             f"| {_f(r.get('latency_vs_pingpong'), '{:.2f}')} "
             f"| {_f(r['load_average'][0], '{:.1f}')} |")
@@ -643,8 +605,9 @@ def parse_args(argv=None):
     ap.add_argument('--warmup', type=float, default=3.0, metavar='S',
                     help='seconds of running loop before measuring (default 3)')
     ap.add_argument('--configs', default=','.join(DEFAULT_CONFIGS),
-                    help='comma-separated EXECUTOR/RELIABILITY[@VARIANT] list (default: all four, '
-                         'then events/best_effort@rt: config/realtime.yaml, which needs root)')
+                    help='comma-separated [DEPLOYMENT:]EXECUTOR/RELIABILITY[@VARIANT] list (default: '
+                         'the three deployments on events/best_effort, then each @rt: its '
+                         'config/realtime*.yaml, which needs root)')
     ap.add_argument('--repeats', type=int, default=1, help='interleaved rounds over the configs (median)')
     ap.add_argument('--pingpong-duration', type=float, default=10.0, metavar='S',
                     help='seconds of ping-pong per configuration (0 = skip)')
@@ -675,22 +638,29 @@ def parse_args(argv=None):
         args.variants[name] = env
     configs = []
     for item in args.configs.split(','):
-        base, _, variant = item.strip().partition('@')
+        head, _, variant = item.strip().partition('@')
+        deployment, _, base = head.rpartition(':')
+        deployment = deployment or 'processes'
         executor, _, reliability = base.partition('/')
-        if executor not in EXECUTORS or reliability not in RELIABILITIES:
-            ap.error(f'--configs: {item!r} is not EXECUTOR/RELIABILITY[@VARIANT] with EXECUTOR in '
-                     f'{EXECUTORS} and RELIABILITY in {RELIABILITIES}')
+        if executor not in EXECUTORS or reliability not in RELIABILITIES or deployment not in DEPLOYMENTS:
+            ap.error(f'--configs: {item!r} is not [DEPLOYMENT:]EXECUTOR/RELIABILITY[@VARIANT] with '
+                     f'DEPLOYMENT in {DEPLOYMENTS}, EXECUTOR in {EXECUTORS} and RELIABILITY in '
+                     f'{RELIABILITIES}')
         if variant == REALTIME_VARIANT:
             args.variants.setdefault(REALTIME_VARIANT, {})
         if variant and variant not in args.variants:
             ap.error(f'--configs: variant {variant!r} has no --variant {variant}:KEY=VALUE')
-        configs.append((executor, reliability, variant))
+        configs.append((deployment, executor, reliability, variant))
     args.config_list = configs
     return args
 
 
-def config_name(executor: str, reliability: str, variant: str = '') -> str:
+def pingpong_name(executor: str, reliability: str, variant: str = '') -> str:
     return f'{executor}/{reliability}' + (f'@{variant}' if variant else '')
+
+
+def config_name(deployment: str, executor: str, reliability: str, variant: str = '') -> str:
+    return f'{deployment}:' + pingpong_name(executor, reliability, variant)
 
 
 def main(argv=None) -> int:
@@ -719,18 +689,21 @@ def main(argv=None) -> int:
     try:
         for round_ in range(args.repeats):
             order = args.config_list if round_ % 2 == 0 else list(reversed(args.config_list))
-            for executor, reliability, variant in order:
-                key = config_name(executor, reliability, variant)
+            pinged = set()
+            for deployment, executor, reliability, variant in order:
+                key = config_name(deployment, executor, reliability, variant)
+                pp_key = pingpong_name(executor, reliability, variant)
                 refused = realtime_refused() if is_realtime(variant) else None
                 if refused:
                     log(f'  {key}: skipped: {refused}')
                     report.setdefault('skipped', {})[key] = refused
                     continue
                 try:
-                    if args.pingpong_duration > 0:
-                        pingpong = run_pingpong(executor, reliability, args, log, variant)
-                        pp_runs.setdefault(key, []).append(pingpong)
-                    result = run_graph_config(obs, executor, reliability, args, log, variant)
+                    if args.pingpong_duration > 0 and pp_key not in pinged:  # once per round
+                        pinged.add(pp_key)
+                        pp_runs.setdefault(pp_key, []).append(
+                            run_pingpong(executor, reliability, args, log, variant))
+                    result = run_graph_config(obs, deployment, executor, reliability, args, log, variant)
                     graph_runs.setdefault(key, []).append(result)
                 except (RuntimeError, TimeoutError, OSError, ValueError) as exc:
                     log(f'  {key}: FAILED: {exc}')
@@ -741,7 +714,7 @@ def main(argv=None) -> int:
     report['graph_runs'] = graph_runs
     report['pingpong'] = {k: aggregate(v) for k, v in pp_runs.items()}
     for key, r in report['graph'].items():
-        pp = report['pingpong'].get(key)
+        pp = report['pingpong'].get(key.split(':', 1)[1])
         lat = r.get('latency', {}).get('median_ms')
         if pp and pp.get('rtt_median_ms') and lat:
             r['latency_vs_pingpong'] = lat / (HOPS * pp['rtt_median_ms'] / 2.0)

@@ -63,22 +63,7 @@ def parse_args(argv=None):
 
 
 def overrides(args) -> dict[str, dict]:
-    extra: dict[str, dict] = {}
-    common = {}
-    if args.executor:
-        common['executor'] = args.executor
-    if args.qos:
-        common['qos_reliability'] = args.qos
-    if common and args.deployment == 'processes':
-        for name in graph_mod.NODE_NAMES:
-            extra[name] = dict(common)
-    elif common:  # the executor is the container's (and the separate plant's) process parameter
-        extra[graph_mod.CONTAINER] = {k: v for k, v in common.items() if k == 'executor'}
-        for name in graph_mod.NODE_NAMES:
-            extra[name] = {k: v for k, v in common.items() if k != 'executor'}
-        if args.deployment == 'container':
-            extra['plant_sim_node'] = dict(common)
-        extra = {n: v for n, v in extra.items() if v}
+    extra = graph_mod.executor_and_qos(args.deployment, args.executor, args.qos)
     for item in args.set:
         key, _, value = item.partition('=')
         node, _, param = key.partition('.')
