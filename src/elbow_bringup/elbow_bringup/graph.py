@@ -35,6 +35,10 @@ from ament_index_python.packages import get_package_share_directory
 from elbow_msgs.msg import Topics
 
 from elbow_control.references import PROFILE_KINDS as PROFILES
+from elbow_control.references import reference_params
+
+#: when reference_node starts its profile (its parameter 'start')
+REFERENCE_STARTS = next(p.choices for p in reference_params() if p.name == 'start')
 
 
 # Roles: what a node does in the loop (a hardware driver takes the 'plant' role).

@@ -13,14 +13,19 @@ description ``elbow launch`` uses on the pip-installed stack); the graph is buil
 OpaqueFunction so the arguments are resolved at launch time. Any process exiting shuts the
 whole launch down: the loop is useless without one of its nodes, and a controller must not
 keep commanding a plant nobody measures. A node that refuses its configuration prints one
-line naming itself and the reason, and the launch ends (README, "Launch").
+line naming itself and the reason, and `ros2 launch` ends with status 1: launch itself never
+looks at the exit status of a process (launch 3.4-3.8: LaunchService.run returns 1 only when
+a handler raises), so ``_fail_on_error`` raises for any process that ends with an error
+before the launch was shut down.
 """
 
 import os
 import tempfile
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown, TimerAction
+from launch.actions import (DeclareLaunchArgument, OpaqueFunction, RegisterEventHandler, Shutdown,
+                            TimerAction)
+from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
@@ -42,12 +47,24 @@ def _run_time(context) -> float:
     return value
 
 
+class ProcessFailed(RuntimeError):
+    """A process of the graph ended with an error while the launch was running."""
+
+
+def _fail_on_error(event, context):
+    if event.returncode != 0 and not context.is_shutdown:  # not the processes we stop
+        raise ProcessFailed(f'{event.action.name} exited with status {event.returncode}')
+
+
 def _launch_setup(context, *args, **kwargs):
     from elbow_bringup.graph import elbow_graph, overrides_yaml, with_overrides_file
 
     csv_file = LaunchConfiguration('csv_file').perform(context)
     params_file = LaunchConfiguration('params_file').perform(context)
-    parameters = {'reference_node': {'csv_file': os.path.abspath(csv_file)}} if csv_file else None
+    reference = {'start': LaunchConfiguration('reference_start').perform(context)}
+    if csv_file:
+        reference['csv_file'] = os.path.abspath(csv_file)
+    parameters = {'reference_node': reference}
     specs = elbow_graph(use_sim=_flag(context, 'use_sim'),
                         profile=LaunchConfiguration('profile').perform(context),
                         parameters=parameters, realtime=_flag(context, 'realtime'),
@@ -77,9 +94,10 @@ def _launch_setup(context, *args, **kwargs):
 
 
 def generate_launch_description():
-    from elbow_bringup.graph import DEPLOYMENTS, PROFILES
+    from elbow_bringup.graph import DEPLOYMENTS, PROFILES, REFERENCE_STARTS
 
     return LaunchDescription([
+        RegisterEventHandler(OnProcessExit(on_exit=_fail_on_error)),
         DeclareLaunchArgument('use_sim', default_value='true', choices=_BOOLEAN,
                               description="run plant_sim_node; 'false' leaves it out so a hardware "
                                           'driver can publish piston_lengths and take duty_cycles'),
@@ -91,6 +109,10 @@ def generate_launch_description():
         DeclareLaunchArgument('profile', default_value='trapezoid', choices=list(PROFILES),
                               description='reference profile of reference_node (profile csv needs '
                                           'csv_file)'),
+        DeclareLaunchArgument('reference_start', default_value='on_subscriber',
+                              choices=list(REFERENCE_STARTS),
+                              description='when the reference profile starts: when the controller '
+                                          'subscribes, at once, or on /reference_node/start'),
         DeclareLaunchArgument('csv_file', default_value='',
                               description='waypoint file (columns t_s, theta_rad, phi_rad) for '
                                           'profile:=csv'),
