@@ -16,7 +16,11 @@ our stdout/stderr with a ``[name]`` prefix (coloured when that stream is a tty).
 
 Stopping is launch's sequence: SIGINT to every child at once, up to
 ``sigint_timeout`` (5 s) for them to exit, then SIGTERM, ``sigterm_timeout`` (3 s),
-then SIGKILL. Signals go to the child's pid only (never to a name or a group).
+then SIGKILL. Signals go to the child's pid only (never to a name), or, for a process
+started with ``group=True`` (a wrapper script, ``ros2 run``, a driver that forks), to
+the process group it leads: the group we created for it. Its leader is then left
+unreaped (a zombie) until the group is empty, so the group's id cannot be reused by
+any process we did not start while we may still signal it.
 """
 
 from __future__ import annotations
@@ -70,6 +74,22 @@ def find_executable(package: str, executable: str) -> str:
         + (f"available: {', '.join(available)}" if available else 'it has no executables'))
 
 
+def _processes_in_group(pgid: int) -> list[int]:
+    """Pids of the live (not zombie) processes whose process group is ``pgid`` (/proc)."""
+    out = []
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                fields = f.read().rsplit(')', 1)[1].split()
+        except OSError:  # ended meanwhile
+            continue
+        if int(fields[2]) == pgid and fields[0] not in ('Z', 'X'):
+            out.append(int(entry))
+    return out
+
+
 def spec_command(spec: ProcessSpec) -> list[str]:
     """The command line that starts ``spec``: its executable and its ROS arguments."""
     return [find_executable(spec.package, spec.executable), *spec.ros_arguments()]
@@ -114,13 +134,16 @@ class ManagedProcess:
     """One child process with its output threads and exit watcher."""
 
     def __init__(self, name: str, argv: Sequence[str], printer: _Printer, colour_code: int,
-                 env: dict | None, cwd: str | None, on_exit):
+                 env: dict | None, cwd: str | None, on_exit, group: bool = False):
         self.name = name
         self.argv = [os.fspath(a) for a in argv]
+        self.group = group  # signal the process group it leads, not only its pid
         self.lines: list[str] = []
         self.stopping = False  # set when we ask it to go (stop/kill/restart)
+        self._code: int | None = None  # exit status of the (leader) process once it exited
+        self._reaped = True
         self._printer = printer
-        self._colour = colour_code
+        self.colour = colour_code
         self._env = env
         self._cwd = cwd
         self._on_exit = on_exit
@@ -137,6 +160,8 @@ class ManagedProcess:
             env.setdefault('RCUTILS_COLORIZED_OUTPUT', '1')  # the child's stderr is a pipe
         self.stopping = False
         self.exited.clear()
+        self._code = None
+        self._reaped = False
         self.popen = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                       stderr=subprocess.PIPE, env=env, cwd=self._cwd,
                                       process_group=0, text=True, errors='replace', bufsize=1)
@@ -158,15 +183,21 @@ class ManagedProcess:
                 with self._cond:
                     self.lines.append(line)
                     self._cond.notify_all()
-                self._printer.write(stream, self.name, self._colour, line)
+                self._printer.write(stream, self.name, self.colour, line)
         except (ValueError, OSError):
             pass
         finally:
             pipe.close()
 
     def _watch(self, popen: subprocess.Popen):
-        popen.wait()
+        if self.group:
+            # wait without reaping: the zombie leader keeps the group id ours (see module doc)
+            info = os.waitid(os.P_PID, popen.pid, os.WEXITED | os.WNOWAIT)
+            code = info.si_status if info.si_code == os.CLD_EXITED else -info.si_status
+        else:
+            code = popen.wait()
         if popen is self.popen:
+            self._code = code
             self.exited.set()
             with self._cond:
                 self._cond.notify_all()
@@ -178,23 +209,52 @@ class ManagedProcess:
 
     @property
     def returncode(self) -> int | None:
-        return self.popen.poll() if self.popen else None
+        """Exit status of the process (of the group's leader), None while it runs."""
+        if self.popen is None:
+            return None
+        if not self.group:
+            return self.popen.poll()
+        return self._code if self.exited.is_set() else None
 
     def running(self) -> bool:
-        return self.popen is not None and self.popen.poll() is None
+        """The process runs (with ``group``: the leader or anything left in its group)."""
+        if self.popen is None:
+            return False
+        if not self.group:
+            return self.popen.poll() is None
+        return not self.exited.is_set() or bool(self.group_members())
+
+    def group_members(self) -> list[int]:
+        """Live processes of the group (``group`` only; the zombie leader not counted)."""
+        if not self.group or self._reaped:
+            return []
+        return [pid for pid in _processes_in_group(self.popen.pid) if pid != self.popen.pid]
 
     def send_signal(self, sig: int):
-        if self.running():
-            try:
+        if not self.running():
+            return
+        try:
+            if self.group:
+                os.killpg(self.popen.pid, sig)  # only while unreaped: the group is ours
+            else:
                 self.popen.send_signal(sig)
-            except ProcessLookupError:
-                pass
+        except ProcessLookupError:
+            pass
+
+    def reap(self):
+        """Collect the exited leader of a group once nothing is left to signal in it."""
+        if self.group and not self._reaped and self.exited.is_set():
+            self.popen.wait()
+            self._reaped = True
 
     def wait(self, timeout: float | None) -> int | None:
-        try:
-            return self.popen.wait(timeout)
-        except subprocess.TimeoutExpired:
-            return None
+        """Up to ``timeout`` s for the process (the leader) to exit; its status or None."""
+        if not self.group:
+            try:
+                return self.popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                return None
+        return self._code if self.exited.wait(timeout) else None
 
     def join_output(self, timeout: float = 2.0):
         """Wait for the reader threads to drain the pipes (after the process exited)."""
@@ -270,15 +330,18 @@ class LaunchedGraph:
             self.start_process(name, argv)
         return self
 
-    def start_process(self, name: str, argv: Sequence[str], env: dict | None = None) -> subprocess.Popen:
-        """Start one external process under ``name`` (e.g. a hardware driver)."""
+    def start_process(self, name: str, argv: Sequence[str], env: dict | None = None, *,
+                      group: bool = False) -> subprocess.Popen:
+        """Start one external process under ``name`` (e.g. a hardware driver). ``group``:
+        signals (stop, kill) go to its whole process group, so the children of a wrapper
+        script stop with it (see the module docstring)."""
         with self._lock:
             old = self._procs.get(name)
             if old is not None and old.running():
                 raise ValueError(f'a process named {name!r} is already running (pid {old.pid})')
-            colour = _COLOURS[len(self._procs) % len(_COLOURS)] if old is None else old._colour
+            colour = _COLOURS[len(self._procs) % len(_COLOURS)] if old is None else old.colour
             proc = ManagedProcess(name, argv, self._printer, colour, env or self._env, self._cwd,
-                                  self._on_child_exit)
+                                  self._on_child_exit, group=group)
             self._procs[name] = proc
         proc.start()
         self._report(f'started {name} (pid {proc.pid}): {" ".join(proc.argv)}')
@@ -286,7 +349,7 @@ class LaunchedGraph:
 
     def _on_child_exit(self, proc: ManagedProcess):
         if not proc.stopping:
-            self.early_exits[proc.name] = proc.popen.returncode
+            self.early_exits[proc.name] = proc.returncode
         self.changed.set()
         with self._exit_cond:
             self._exit_cond.notify_all()
@@ -351,6 +414,7 @@ class LaunchedGraph:
         """Stop every child; {name: returncode} of all processes ever started."""
         self._stop_all([p for p in self._procs.values() if p.running()])
         for p in self._procs.values():
+            p.reap()
             p.join_output()
         if self._overrides_dir is not None:
             shutil.rmtree(self._overrides_dir, ignore_errors=True)
@@ -370,7 +434,7 @@ class LaunchedGraph:
         for step, (sig, timeout) in enumerate(steps):
             alive = [p for p in procs if p.running()]
             if not alive:
-                return
+                break
             if sig != signal.SIGINT:
                 self._report(f'{", ".join(p.name for p in alive)} still running: sending {sig.name}')
             for p in alive:
@@ -380,6 +444,8 @@ class LaunchedGraph:
                    and self._hurry - start_hurry <= step):
                 with self._exit_cond:
                     self._exit_cond.wait(0.05)
+        for p in procs:
+            p.reap()
 
     def _report(self, text: str):
         out = self._status if self._status is not None else (sys.stderr if self._echo else None)
@@ -418,8 +484,8 @@ def run_graph(specs: Sequence[ProcessSpec], *, run_time: float = 0.0, keep_going
     with presses:
         try:
             graph.start(specs)
-            for name, argv in extra:
-                graph.start_process(name, argv)
+            for name, argv in extra:  # any command (a driver, a wrapper): its whole group
+                graph.start_process(name, argv, group=True)
         except (OSError, LookupError, ValueError) as exc:
             graph._report(f'error: {exc}')
             graph.stop()

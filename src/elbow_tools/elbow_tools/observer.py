@@ -25,18 +25,29 @@ from elbow_common.status import level_of
 
 class DiagnosticsLog:
     """Every /diagnostics status an observer received: (arrival time [s, time.time()], status)
-    per node name, with waits on them."""
+    per node name, with waits on them; ``stamped`` adds the stamp the node gave its report
+    (the DiagnosticArray header: the node's own clock)."""
 
     def __init__(self):
         self._cond = threading.Condition()
         self._by_node: dict[str, list] = {}
+        self._stamps: dict[str, list[float]] = {}  # same index as _by_node
 
     def add(self, msg) -> None:
         now = time.time()
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         with self._cond:
             for status in msg.status:
                 self._by_node.setdefault(status.name, []).append((now, status))
+                self._stamps.setdefault(status.name, []).append(stamp)
             self._cond.notify_all()
+
+    def stamped(self, node: str, since: float = -math.inf, until: float = math.inf) -> list:
+        """(arrival, report stamp [s], status) of ``node``'s reports arriving in [since, until]."""
+        with self._cond:
+            return [(t, stamp, s) for (t, s), stamp in zip(self._by_node.get(node, []),
+                                                           self._stamps.get(node, []))
+                    if since <= t <= until]
 
     def of(self, node: str, since: float = -math.inf, until: float = math.inf) -> list:
         with self._cond:
@@ -70,6 +81,7 @@ class DiagnosticsLog:
     def clear(self) -> None:
         with self._cond:
             self._by_node.clear()
+            self._stamps.clear()
 
 
 def status_values(status) -> dict[str, str]:
@@ -137,15 +149,20 @@ class Observer:
         return self.node.get_clock().now().nanoseconds * 1e-9
 
     # ---------------------------------------------------------------- the graph
-    def wait_for_topics(self, topics: dict[str, tuple[int, int]], timeout: float = 30.0) -> dict:
+    def wait_for_topics(self, topics: dict[str, tuple[int, int]], timeout: float = 30.0,
+                        abort: Callable[[], str | None] = lambda: None) -> dict:
         """Until every topic has at least (publishers, subscribers) endpoints; the counts
-        seen, or TimeoutError naming what was missing."""
+        seen, or TimeoutError naming what was missing (RuntimeError as soon as ``abort()``
+        says why waiting is pointless)."""
         deadline = time.monotonic() + timeout
         while True:
             counts = {t: (self.node.count_publishers(t), self.node.count_subscribers(t)) for t in topics}
             missing = {t: c for t, c in counts.items() if c[0] < topics[t][0] or c[1] < topics[t][1]}
             if not missing:
                 return counts
+            why = abort()
+            if why:
+                raise RuntimeError(why)
             if time.monotonic() > deadline:
                 raise TimeoutError('graph not connected after %.0f s: %s' % (timeout, ', '.join(
                     f'{t} has {c[0]} publisher(s)/{c[1]} subscriber(s), needs {topics[t][0]}/{topics[t][1]}'
@@ -167,6 +184,16 @@ class Observer:
             if time.monotonic() > deadline:
                 raise TimeoutError(f'{what}: not within {timeout:.0f} s')
             time.sleep(0.02)
+
+    def wait_for_services(self, services: list[str], timeout: float = 10.0) -> dict[str, bool]:
+        """Until every service is on the graph (or ``timeout`` s): {service: present}."""
+        deadline = time.monotonic() + timeout
+        while True:
+            present = {name for name, _ in self.node.get_service_names_and_types()}
+            found = {s: s in present for s in services}
+            if all(found.values()) or time.monotonic() > deadline:
+                return found
+            time.sleep(0.05)
 
     # ---------------------------------------------------------------- services
     def _call(self, srv_type, service: str, request, timeout: float):
