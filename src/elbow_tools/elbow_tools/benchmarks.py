@@ -184,7 +184,8 @@ class LoopWatch:
 
 
 # ------------------------------------------------------------------------------ one graph run
-def _window_size() -> int:
+def latency_window_size() -> int:
+    """Samples in one latency window of the nodes' diagnostics (LatencyWindow's default)."""
     from elbow_common.latency import LatencyWindow
     return int(inspect.signature(LatencyWindow).parameters['size'].default)
 
@@ -193,7 +194,7 @@ def windowed(diags: list[tuple[float, dict]], prefix: str, start_samples: int) -
     """Median of the window medians and worst window p99 from diagnostics that report a
     LatencyWindow (``<prefix>_median_ms``, ``_p99_ms``, ``_samples``), reading only
     non-overlapping windows that lie wholly after ``start_samples``."""
-    size = _window_size()
+    size = latency_window_size()
     medians, p99s, maxes = [], [], []
     next_at = start_samples + size
     for _, values in diags:

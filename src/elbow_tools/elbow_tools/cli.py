@@ -11,8 +11,8 @@
     elbow bench [args...]                 (elbow_tools.benchmarks; = make bench)
     elbow conformance [options] -- <driver command...>   (elbow_tools.conformance)
 
-``run`` and ``launch`` follow ``ros2 run`` / ``ros2 launch elbow_control elbow.launch.py``
-(both describe the graph through ``elbow_control.graph``). ``topic`` and ``record``
+``run`` and ``launch`` follow ``ros2 run`` / ``ros2 launch elbow_bringup elbow.launch.py``
+(both describe the graph through ``elbow_bringup.graph``). ``topic`` and ``record``
 subscribe with a QoS adapted to the publishers, like ``ros2 topic`` and rosbag2.
 """
 
@@ -405,13 +405,15 @@ def _record(args) -> int:
                                                        else ' (Ctrl-C to stop)'), file=sys.stderr)
         deadline = time.monotonic() + args.duration if args.duration > 0 else None
         try:
-            s.spin_until(lambda: False, deadline)
+            s.spin_until(lambda: recorder.failed, deadline)  # a write error ends it at once
         finally:
             recorder.close()
-        for topic, n in sorted(recorder.message_counts.items()):
+        for topic, n in sorted(recorder.kept_counts.items()):
             print(f'{topic}: {n} message(s)', file=sys.stderr)
         if recorder.pending:
             print(f'never appeared: {", ".join(recorder.pending)}', file=sys.stderr)
+    if recorder.error:
+        return _error(f'recording failed: {recorder.error}')
     return EXIT_OK
 
 

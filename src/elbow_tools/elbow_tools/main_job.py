@@ -5,6 +5,12 @@ an MCAP file, and at the end prints a summary (tracking errors per angle during
 motion and at steady state, max duty, loop rate, missed cycles, sensor-to-command
 latency, FK error in the loop), writes a Fig. 12-like plot and the summary as JSON
 beside it. The JSON path is the last line printed.
+
+A failure stops the job cleanly, with one line on stderr (``elbow job: error: ...``) and
+exit status 1: a node exiting early, the graph not coming up, or the recording failing
+(disk full, unwritable directory). The graph is stopped (each node closes its valves as
+it goes), the MCAP is closed as far as it can be (every whole chunk stays readable,
+``elbow_tools.recorder``) and the summary is written if the disk still takes it.
 """
 
 from __future__ import annotations
@@ -81,16 +87,31 @@ def overrides(args) -> dict[str, dict]:
     return extra
 
 
+class JobError(RuntimeError):
+    """The job could not start (nothing was started): one line for the user."""
+
+
+def _reason(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror:
+        return f'{exc.filename}: {exc.strerror}' if exc.filename else exc.strerror
+    return str(exc).replace('\n', ' ')
+
+
 def run(args) -> dict:
+    """Run the job; the summary (``error`` is set if it stopped on a failure). JobError if
+    it could not even start."""
     from elbow_tools.observer import Observer
-    from elbow_tools.recorder import McapRecorder, read_mcap
+    from elbow_tools.recorder import McapRecorder
     from elbow_common.params import overlay
     from elbow_control import references
     from elbow_control.reference_node import parse_start_message
     from elbow_control.references import make_profile
 
     out = Path(args.out or Path('runs') / datetime.now().strftime('%Y%m%d-%H%M%S'))
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise JobError(f'cannot create the output directory {out}: {_reason(exc)}') from None
     extra = overrides(args)
     extra.setdefault('reference_node', {})['start'] = 'on_request'
     specs = graph_mod.elbow_graph(profile=args.profile, parameters=extra, realtime=args.realtime,
@@ -102,17 +123,30 @@ def run(args) -> dict:
     # An observer of its own (own context): the job may run inside a process that uses rclpy.
     obs = Observer('elbow_job')
     mcap_path = out / 'run.mcap'
-    recorder = None if args.no_record else McapRecorder(obs.node, RECORDED, mcap_path)
+    try:  # before anything starts: an unwritable directory stops the job here
+        recorder = None if args.no_record else McapRecorder(obs.node, RECORDED, mcap_path)
+    except OSError as exc:
+        obs.close()
+        raise JobError(f'cannot record to {mcap_path}: {_reason(exc)}') from None
     graph = LaunchedGraph(echo=not args.quiet)
     codes: dict = {}
     t_start = math.nan
+    failure = None
+
+    def check():
+        if recorder is not None and recorder.error:
+            raise RuntimeError(f'recording failed: {recorder.error}')
+        if graph.early_exits:
+            raise RuntimeError('node(s) exited early: ' + ', '.join(
+                f'{n} ({describe_returncode(c)})' for n, c in graph.early_exits.items()))
+
     try:
         # reference_node holds the profile's t = 0 value until ~/start (start: on_request)
         graph.start(specs)
-        obs.wait_for_topics({'/' + Topics.PISTON_LENGTHS: (1, 1), '/' + Topics.MEASURED_ANGLES: (1, 1),
-                             '/' + Topics.DUTY_CYCLES: (1, 1), '/' + Topics.REFERENCE_ANGLES: (1, 1)},
-                            timeout=30.0)
-        wait_for_running(obs.node, timeout=30.0)
+        obs.wait_for_topics({'/' + t: (1, 1) for t in (Topics.PISTON_LENGTHS, Topics.MEASURED_ANGLES,
+                                                       Topics.DUTY_CYCLES, Topics.REFERENCE_ANGLES)},
+                            timeout=30.0, abort=_why(check))
+        wait_for_running(obs.node, timeout=30.0, abort=_why(check))
         # The arm has been brought to the profile's t = 0 pose; start the profile now,
         # so the recording holds all of it whatever discovery took.
         time.sleep(SETTLE_S)
@@ -123,41 +157,86 @@ def run(args) -> dict:
         started = time.monotonic()
         print(f'elbow job: graph connected; running {args.profile} for {run_time:.1f} s', flush=True)
         while time.monotonic() - started < run_time:
-            if graph.early_exits:
-                raise RuntimeError('node(s) exited early: ' + ', '.join(
-                    f'{n} ({describe_returncode(c)})' for n, c in graph.early_exits.items()))
+            check()
             time.sleep(0.1)
+        check()
+    except (RuntimeError, TimeoutError, OSError, LookupError, ValueError) as exc:
+        failure = _reason(exc)
     finally:
         codes = graph.stop()
         if recorder is not None:
             recorder.close()
         obs.close()
+    if failure and recorder is not None and recorder.error:
+        failure = (f'recording failed: {recorder.error}; the graph was stopped, {mcap_path} keeps '
+                   f'{sum(recorder.kept_counts.values())} messages')
 
     summary = {'profile': args.profile, 'run_time_s': run_time, 'profile_start_stamp_s': t_start,
                'exit_codes': {n: c for n, c in codes.items()}}
+    if failure:
+        summary['error'] = failure
     if recorder is not None:
-        summary.update(analyse(read_mcap(mcap_path), t_start))
-        summary['mcap'] = str(mcap_path)
-        png = out / 'tracking.png'
-        summary['plot'] = str(png)
-        plot(read_mcap(mcap_path, [Topics.CONTROLLER_STATE]), png, t_start)
+        summary.update(recorded_summary(recorder, out, t_start))
     json_path = out / 'summary.json'
     summary['summary_json'] = str(json_path)
-    json_path.write_text(json.dumps(summary, indent=2, default=float))
+    try:
+        json_path.write_text(json.dumps(summary, indent=2, default=float))
+    except OSError as exc:
+        summary['summary_json'] = None
+        summary['summary_json_error'] = f'{json_path}: {_reason(exc)}'
     return summary
 
 
-def wait_for_running(node, timeout: float):
-    """Until controller_state reports MODE_RUNNING (reference and measurements flowing)."""
+def _why(check):
+    """``check`` (raises on a failure) as an ``abort`` callable of Observer.wait_until."""
+    def why():
+        try:
+            check()
+        except RuntimeError as exc:
+            return str(exc)
+        return None
+    return why
+
+
+def recorded_summary(recorder, out: Path, t_start: float) -> dict:
+    """The figures, the plot and the file of what was recorded (as much of it as exists)."""
+    from elbow_tools.recorder import read_mcap
+    mcap_path = Path(recorder.path)
+    result: dict = {'mcap': str(mcap_path), 'recorded_messages': sum(recorder.kept_counts.values())}
+    if recorder.error:
+        result['recording_error'] = recorder.error
+    try:
+        records = read_mcap(mcap_path)
+    except Exception as exc:  # noqa: BLE001 -- a damaged file: the summary says so
+        result['analysis_error'] = f'{mcap_path} cannot be read: {exc}'
+        return result
+    try:
+        result.update(analyse(records, t_start))
+        png = out / 'tracking.png'
+        plot(records, png, t_start)
+        result['plot'] = str(png)
+    except (RuntimeError, OSError, ValueError) as exc:
+        result['analysis_error'] = _reason(exc)
+    return result
+
+
+def wait_for_running(node, timeout: float, abort=lambda: None):
+    """Until controller_state reports MODE_RUNNING (reference and measurements flowing);
+    RuntimeError as soon as ``abort()`` gives a reason."""
     seen = threading.Event()
 
     def on_state(msg):
         if msg.mode == ControllerState.MODE_RUNNING:
             seen.set()
     sub = node.create_subscription(ControllerState, Topics.CONTROLLER_STATE, on_state, 10)
+    deadline = time.monotonic() + timeout
     try:
-        if not seen.wait(timeout):
-            raise TimeoutError(f'the controller did not start tracking within {timeout:.0f} s')
+        while not seen.wait(0.1):
+            why = abort()
+            if why:
+                raise RuntimeError(why)
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'the controller did not start tracking within {timeout:.0f} s')
     finally:
         node.destroy_subscription(sub)
 
@@ -263,16 +342,26 @@ def print_summary(summary: dict):
     for label, value, unit in rows:
         print(f'  {label:<46} {value:>20} {unit}')
     print('  node exit codes: ' + ', '.join(f'{n}={c}' for n, c in summary['exit_codes'].items()))
-    for key in ('mcap', 'plot'):
+    for key in ('mcap', 'plot', 'analysis_error'):
         if key in summary:
             print(f'  {key}: {summary[key]}')
-    print(summary['summary_json'], flush=True)
+    if summary.get('summary_json'):
+        print(summary['summary_json'], flush=True)
+    else:
+        print(f'  summary not written: {summary.get("summary_json_error")}', flush=True)
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    summary = run(args)
+    try:
+        summary = run(args)
+    except JobError as exc:
+        print(f'elbow job: error: {exc}', file=sys.stderr, flush=True)
+        return 1
     print_summary(summary)
+    if summary.get('error'):
+        print(f'elbow job: error: {summary["error"]}', file=sys.stderr, flush=True)
+        return 1
     clean = all(c == 0 for c in summary['exit_codes'].values())
     return 0 if clean else 1
 

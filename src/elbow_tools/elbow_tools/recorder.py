@@ -21,6 +21,15 @@ elbow_msgs install them). If one is missing, the definition is rebuilt from the
 message class's field types (``SLOT_TYPES``): same fields and types, without
 comments and constants (decoders do not need them).
 
+A write error (disk full, a file system gone read-only) never escapes into the spin
+thread: the recorder stops recording, keeps the first error as ``error`` (one line) and
+``close`` ends the file as far as it can: cut back to the last chunk written whole, then
+the data-end record, a summary of the schemas and channels, the footer and the magic (or,
+if even that does not fit, the footer alone), so ``mcap.reader.make_reader`` reads every
+message of the chunks written before the failure. Chunks are ``chunk_size`` bytes before
+compression (256 KiB: about half a second of the graph's topics), which is all a failure
+can lose.
+
 The helpers here (type import, QoS adaptation) are shared with ``elbow topic``.
 """
 
@@ -91,13 +100,20 @@ def _dependencies(text: str, package: str) -> list[str]:
     return sorted(deps)
 
 
+def installed_definition(type_name: str) -> str | None:
+    """The text of the installed ``.msg`` file of one type, or None if it is not installed."""
+    path = msg_file(*split_type(type_name))
+    if path is None:
+        return None
+    with open(path, encoding='utf-8') as f:
+        return f.read()
+
+
 def _definition_text(type_name: str) -> tuple[str, bool]:
     """(.msg text of one type, True if read from the installed file)."""
-    pkg, sub, name = split_type(type_name)
-    path = msg_file(pkg, sub, name)
-    if path is not None:
-        with open(path, encoding='utf-8') as f:
-            return f.read(), True
+    text = installed_definition(type_name)
+    if text is not None:
+        return text, True
     return definition_from_class(import_message_type(type_name)), False
 
 
@@ -200,6 +216,56 @@ def qos_profiles_yaml(publisher_infos) -> str:
 # recorder
 # --------------------------------------------------------------------------------------
 
+class _McapFile:
+    """The MCAP file as the mcap writer sees it: every write goes to the OS whole (or
+    raises), and ``good_end`` is where the last whole write ended."""
+
+    def __init__(self, path: str):
+        self._f = open(path, 'wb', buffering=0)
+        self.good_end = 0
+
+    def write(self, data) -> int:
+        view = memoryview(data)
+        while view:
+            view = view[self._f.write(view):]  # a short write: the next one raises (ENOSPC)
+        self.good_end += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self.good_end
+
+    def flush(self) -> None:
+        pass
+
+    def cut_back(self, end: int) -> None:
+        """Drop everything after ``end`` (what a failed write left behind)."""
+        os.ftruncate(self._f.fileno(), end)
+        self._f.seek(end)
+        self.good_end = end
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def _closing_records(schemas, channels, data_end: int) -> bytes:
+    """DataEnd, a summary section (``schemas``, ``channels``: mcap records), the footer and
+    the magic, for a data section whose records end at ``data_end``."""
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import DataEnd, Footer
+    from mcap.writer import MCAP0_MAGIC
+    head = RecordBuilder()
+    DataEnd(data_section_crc=0).write(head)
+    head_bytes = head.end()
+    summary = RecordBuilder()
+    for record in (*schemas, *channels):
+        record.write(summary)
+    summary_bytes = summary.end()
+    start = data_end + len(head_bytes) if summary_bytes else 0
+    footer = RecordBuilder()
+    Footer(summary_start=start, summary_offset_start=0, summary_crc=0).write(footer)
+    return head_bytes + summary_bytes + footer.end() + MCAP0_MAGIC
+
+
 class McapRecorder:
     """Record topics of ``node``'s graph to an MCAP file while ``node`` is spun.
 
@@ -212,7 +278,8 @@ class McapRecorder:
     """
 
     def __init__(self, node, topics: Iterable[str] | Mapping[str, str] | None, path: str | os.PathLike,
-                 *, poll_period: float = 0.2, depth: int = 1000, compression: str = 'zstd'):
+                 *, poll_period: float = 0.2, depth: int = 1000, compression: str = 'zstd',
+                 chunk_size: int = 256 * 1024):
         from mcap.writer import CompressionType, Writer
         self.node = node
         self.path = os.fspath(path)
@@ -227,12 +294,20 @@ class McapRecorder:
         self._subscriptions = {}
         self._sequence: dict[str, int] = {}
         self.message_counts: dict[str, int] = {t: 0 for t in self._expected}
+        self.kept_counts: dict[str, int] = {t: 0 for t in self._expected}  # in whole chunks
         self.definition_sources: dict[str, str] = {}  # type -> 'msg file' | 'message class'
-        self._file = open(self.path, 'wb')
+        self.error: str | None = None  # the first write error, one line; recording stopped
+        self.closed_cleanly = False  # close() wrote the file's summary and footer
+        self._records = {'schemas': [], 'channels': []}  # to close a file after a failure
         compression_type = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                             'none': CompressionType.NONE}[compression]
-        self._writer = Writer(self._file, compression=compression_type)
-        self._writer.start(profile='ros2', library='elbow_tools.recorder')
+        self._file = _McapFile(self.path)
+        try:
+            self._writer = Writer(self._file, compression=compression_type, chunk_size=chunk_size)
+            self._writer.start(profile='ros2', library='elbow_tools.recorder')
+        except OSError:
+            self._file.close()
+            raise
         self._timer = node.create_timer(poll_period, self.poll)
         self.poll()
 
@@ -246,9 +321,34 @@ class McapRecorder:
         """Requested topics without a publisher yet (not recorded yet)."""
         return sorted(set(self._expected) - set(self._subscriptions))
 
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
+
+    def _fail(self, exc: Exception) -> None:
+        """The first write error stops the recording (called with the lock held)."""
+        if self.error is None:
+            what = exc.strerror if isinstance(exc, OSError) and exc.strerror else f'{type(exc).__name__}: {exc}'
+            self.error = f'cannot write {self.path}: {what}'
+
+    def _write(self, action, *args, **kwargs):
+        """One call into the mcap writer (with the lock held); False if it failed. Every
+        message of a chunk written whole counts as kept."""
+        before = self._file.good_end
+        try:
+            result = action(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 -- no write error may reach the spin thread
+            if self._file.good_end != before:  # the chunk itself went out, its index did not
+                self.kept_counts = dict(self.message_counts)
+            self._fail(exc)
+            return False, None
+        if self._file.good_end != before:
+            self.kept_counts = dict(self.message_counts)
+        return True, result
+
     def poll(self):
         """Subscribe to requested topics whose publishers have appeared."""
-        if self._closed:
+        if self._closed or self.error is not None:
             return
         if self.record_all:
             candidates = [name for name, _ in self.node.get_topic_names_and_types()]
@@ -276,24 +376,37 @@ class McapRecorder:
             return
         type_name = types[0]
         msg_class = import_message_type(type_name)
+        from mcap.records import Channel, Schema
         with self._lock:
-            if self._closed:
+            if self._closed or self.error is not None:
                 return
             schema_id = self._schemas.get(type_name)
             if schema_id is None:
                 _, from_file = _definition_text(type_name)
                 self.definition_sources[type_name] = 'msg file' if from_file else 'message class'
-                schema_id = self._writer.register_schema(
-                    name=type_name, encoding='ros2msg',
-                    data=message_definition(type_name).encode('utf-8'))
+                data = message_definition(type_name).encode('utf-8')
+                ok, schema_id = self._write(self._writer.register_schema, name=type_name,
+                                            encoding='ros2msg', data=data)
+                if not ok:
+                    return
                 self._schemas[type_name] = schema_id
+                self._records['schemas'].append(Schema(id=schema_id, data=data, encoding='ros2msg',
+                                                       name=type_name))
             metadata = {'offered_qos_profiles': qos_profiles_yaml(infos)}
             if getattr(infos[0], 'topic_type_hash', None) is not None:
                 metadata['topic_type_hash'] = str(infos[0].topic_type_hash)
-            self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding='cdr', schema_id=schema_id, metadata=metadata)
+            ok, channel_id = self._write(self._writer.register_channel, topic=topic,
+                                         message_encoding='cdr', schema_id=schema_id,
+                                         metadata=metadata)
+            if not ok:
+                return
+            self._channels[topic] = channel_id
+            self._records['channels'].append(Channel(id=channel_id, topic=topic,
+                                                     message_encoding='cdr', metadata=metadata,
+                                                     schema_id=schema_id))
             self._sequence[topic] = 0
             self.message_counts.setdefault(topic, 0)
+            self.kept_counts.setdefault(topic, 0)
         self._subscriptions[topic] = self.node.create_subscription(
             msg_class, topic, lambda data, info, t=topic: self._on_message(t, data, info),
             adapted_qos(infos, self._depth), raw=True)
@@ -302,16 +415,18 @@ class McapRecorder:
         received = info.get('received_timestamp') or time.time_ns()
         sent = info.get('source_timestamp') or received
         with self._lock:
-            if self._closed:
+            if self._closed or self.error is not None:
                 return
             self._sequence[topic] += 1
-            self._writer.add_message(channel_id=self._channels[topic], log_time=received,
-                                     data=bytes(data), publish_time=sent,
-                                     sequence=self._sequence[topic])
             self.message_counts[topic] += 1
+            self._write(self._writer.add_message, channel_id=self._channels[topic],
+                        log_time=received, data=bytes(data), publish_time=sent,
+                        sequence=self._sequence[topic])
 
     def close(self):
-        """Stop recording and finish the file (idempotent)."""
+        """Stop recording and finish the file (idempotent). After a write error the file
+        is closed as far as possible (see the module docstring); ``error`` says what
+        happened, ``kept_counts`` what the file holds."""
         with self._lock:
             if self._closed:
                 return
@@ -321,8 +436,31 @@ class McapRecorder:
         for sub in self._subscriptions.values():
             self.node.destroy_subscription(sub)
         with self._lock:
-            self._writer.finish()
+            data_end = None
+            if self.error is None:
+                ok, _ = self._write(self._writer.flush)  # the last chunk: the data is complete
+                if ok:
+                    data_end = self._file.good_end
+                    self.closed_cleanly, _ = self._write(self._writer.finish)
+            if self.error is not None:
+                self._close_after_failure(self._file.good_end if data_end is None else data_end)
             self._file.close()
+
+    def _close_after_failure(self, data_end: int) -> None:
+        """Cut the file back to ``data_end`` (its last whole chunk) and end it there: with
+        the summary of schemas and channels if that fits, else with the footer alone."""
+        for schemas, channels in ((self._records['schemas'], self._records['channels']), ((), ())):
+            try:
+                self._file.cut_back(data_end)
+                self._file.write(_closing_records(schemas, channels, data_end))
+                return
+            except OSError:
+                continue
+        try:
+            self._file.cut_back(data_end)
+        except OSError:
+            pass
+        self.error += ' (and the file could not be ended: no reader will open it)'
 
     def __enter__(self):
         return self
