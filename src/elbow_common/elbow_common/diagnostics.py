@@ -90,7 +90,8 @@ class Diagnostics:
                                         throttle_duration_sec=1.0)
 
     def publish(self):
-        status = DiagnosticStatus(level=self.level, name=self.name, message=self.message,
+        # the level is a byte field: rclpy takes an int there but serialises garbage
+        status = DiagnosticStatus(level=bytes([self.level]), name=self.name, message=self.message,
                                   hardware_id=self.hardware_id)
         values = {f'rejected_{k}': v for k, v in sorted(self.rejected.items())}
         values['rejected_total'] = sum(self.rejected.values())
