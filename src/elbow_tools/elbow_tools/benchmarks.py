@@ -51,7 +51,6 @@ import statistics
 import struct
 import subprocess
 import sys
-import threading
 import time
 from datetime import datetime
 
