@@ -91,9 +91,10 @@ class JobError(RuntimeError):
     """The job could not start (nothing was started): one line for the user."""
 
 
-def _reason(exc: BaseException) -> str:
+def _reason(exc: BaseException, path_given: bool = False) -> str:
+    """One line for ``exc`` (the file it names too, unless the caller names it)."""
     if isinstance(exc, OSError) and exc.strerror:
-        return f'{exc.filename}: {exc.strerror}' if exc.filename else exc.strerror
+        return f'{exc.filename}: {exc.strerror}' if exc.filename and not path_given else exc.strerror
     return str(exc).replace('\n', ' ')
 
 
@@ -111,7 +112,7 @@ def run(args) -> dict:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise JobError(f'cannot create the output directory {out}: {_reason(exc)}') from None
+        raise JobError(f'cannot create the output directory {out}: {_reason(exc, True)}') from None
     extra = overrides(args)
     extra.setdefault('reference_node', {})['start'] = 'on_request'
     specs = graph_mod.elbow_graph(profile=args.profile, parameters=extra, realtime=args.realtime,
@@ -127,7 +128,7 @@ def run(args) -> dict:
         recorder = None if args.no_record else McapRecorder(obs.node, RECORDED, mcap_path)
     except OSError as exc:
         obs.close()
-        raise JobError(f'cannot record to {mcap_path}: {_reason(exc)}') from None
+        raise JobError(f'cannot record to {mcap_path}: {_reason(exc, True)}') from None
     graph = LaunchedGraph(echo=not args.quiet)
     codes: dict = {}
     t_start = math.nan
@@ -182,8 +183,9 @@ def run(args) -> dict:
     try:
         json_path.write_text(json.dumps(summary, indent=2, default=float))
     except OSError as exc:
+        json_path.unlink(missing_ok=True)  # no half-written file left behind
         summary['summary_json'] = None
-        summary['summary_json_error'] = f'{json_path}: {_reason(exc)}'
+        summary['summary_json_error'] = f'{json_path}: {_reason(exc, True)}'
     return summary
 
 
@@ -212,11 +214,16 @@ def recorded_summary(recorder, out: Path, t_start: float) -> dict:
         return result
     try:
         result.update(analyse(records, t_start))
-        png = out / 'tracking.png'
+    except (RuntimeError, ValueError) as exc:
+        result['analysis_error'] = _reason(exc)
+        return result
+    png = out / 'tracking.png'
+    try:
         plot(records, png, t_start)
         result['plot'] = str(png)
-    except (RuntimeError, OSError, ValueError) as exc:
-        result['analysis_error'] = _reason(exc)
+    except OSError as exc:
+        png.unlink(missing_ok=True)  # no half-written file left behind
+        result['plot_error'] = f'{png}: {_reason(exc, True)}'
     return result
 
 
@@ -342,7 +349,7 @@ def print_summary(summary: dict):
     for label, value, unit in rows:
         print(f'  {label:<46} {value:>20} {unit}')
     print('  node exit codes: ' + ', '.join(f'{n}={c}' for n, c in summary['exit_codes'].items()))
-    for key in ('mcap', 'plot', 'analysis_error'):
+    for key in ('mcap', 'plot', 'analysis_error', 'plot_error'):
         if key in summary:
             print(f'  {key}: {summary[key]}')
     if summary.get('summary_json'):

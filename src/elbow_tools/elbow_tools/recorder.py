@@ -24,8 +24,9 @@ comments and constants (decoders do not need them).
 A write error (disk full, a file system gone read-only) never escapes into the spin
 thread: the recorder stops recording, keeps the first error as ``error`` (one line) and
 ``close`` ends the file as far as it can: cut back to the last chunk written whole, then
-the data-end record, a summary of the schemas and channels, the footer and the magic (or,
-if even that does not fit, the footer alone), so ``mcap.reader.make_reader`` reads every
+the data-end record, a summary of the schemas and channels, the footer and the magic, in
+space reserved for them all along (64 KiB allocated ahead of the data; if even that is
+gone, the footer alone), so ``mcap.reader.make_reader`` reads every
 message of the chunks written before the failure. Chunks are ``chunk_size`` bytes before
 compression (256 KiB: about half a second of the graph's topics), which is all a failure
 can lose.
@@ -35,6 +36,7 @@ The helpers here (type import, QoS adaptation) are shared with ``elbow topic``.
 
 from __future__ import annotations
 
+import errno
 import importlib
 import os
 import re
@@ -218,13 +220,23 @@ def qos_profiles_yaml(publisher_infos) -> str:
 
 class _McapFile:
     """The MCAP file as the mcap writer sees it: every write goes to the OS whole (or
-    raises), and ``good_end`` is where the last whole write ended."""
+    raises), and ``good_end`` is where the last whole write ended. Before each write the
+    space for it and ``reserve`` bytes more is allocated (a write that would eat into the
+    reserve fails first), so after a failure there is room to end the file."""
 
-    def __init__(self, path: str):
+    def __init__(self, path: str, reserve: int = 64 * 1024):
         self._f = open(path, 'wb', buffering=0)
         self.good_end = 0
+        self.reserve = reserve
 
     def write(self, data) -> int:
+        if self.reserve:
+            try:
+                os.posix_fallocate(self._f.fileno(), self.good_end, len(data) + self.reserve)
+            except OSError as exc:
+                if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS):
+                    raise
+                self.reserve = 0  # a file system without it: no reserve
         view = memoryview(data)
         while view:
             view = view[self._f.write(view):]  # a short write: the next one raises (ENOSPC)
@@ -238,13 +250,18 @@ class _McapFile:
         pass
 
     def cut_back(self, end: int) -> None:
-        """Drop everything after ``end`` (what a failed write left behind)."""
+        """Drop everything after ``end`` (what a failed write left, and the reserve: the
+        space to end the file in)."""
+        self.reserve = 0
         os.ftruncate(self._f.fileno(), end)
         self._f.seek(end)
         self.good_end = end
 
     def close(self) -> None:
-        self._f.close()
+        try:
+            os.ftruncate(self._f.fileno(), self.good_end)  # the reserve is not part of the file
+        finally:
+            self._f.close()
 
 
 def _closing_records(schemas, channels, data_end: int) -> bytes:
