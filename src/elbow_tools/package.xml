@@ -20,6 +20,11 @@
   <exec_depend>python3-mcap-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- the graph tests start the real nodes; the fixtures use these -->
+  <test_depend>elbow_plant_sim</test_depend>
+  <test_depend>elbow_control</test_depend>
+  <test_depend>elbow_fk</test_depend>
+  <test_depend>std_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -443,9 +443,17 @@ class Suite:
         return False
 
     def still(self, t0: float, t1: float) -> tuple[bool, float, int]:
-        """(no motion in [t0, t1], largest excursion [m], samples)."""
+        """(no motion in [t0, t1], largest excursion [m], samples). A window with fewer
+        than 20 samples (a starved driver or observer) is extended past t1 until it has
+        them (bounded): it comes after what is judged, with nothing commanded."""
         self.h.wait_samples_until(t1)
-        stamps, l1, l2 = self.h.window(t0, t1)
+        deadline = time.monotonic() + self.a.discovery_timeout
+        while True:
+            stamps, l1, l2 = self.h.window(t0, t1)
+            if len(stamps) >= 20 or time.monotonic() > deadline:
+                break
+            t1 = max(t1, time.time())
+            time.sleep(0.05)
         if len(stamps) < 10:
             return False, math.nan, len(stamps)
         worst = max(excursion(l1), excursion(l2))
@@ -865,12 +873,10 @@ class Suite:
         timeout = self.declared['command_timeout_s']
         _, moving = self.start_moving(-d)
         call = {'t': time.time(), 'future': self.h.call_async(self.h.estop_client)}
-
-        def answered():
-            if 'reply_t' not in call and call['future'].done():
-                call['reply_t'] = time.time()
-            return 'reply_t' in call and time.time() >= call['reply_t'] + 0.3
-        t_end, _ = self.h.stream(-d, -d, until=answered, limit_s=wait)  # valid commands keep coming
+        call['future'].add_done_callback(lambda _: call.setdefault('reply_t', time.time()))
+        # valid commands keep coming, until 0.3 s after the answer
+        t_end, _ = self.h.stream(-d, -d, limit_s=wait,
+                                 until=lambda: time.time() >= call.get('reply_t', math.inf) + 0.3)
         response = call['future'].result() if call['future'].done() else None
         t_call, t_reply = call['t'], call.get('reply_t', math.inf)
         self.h.wait_samples_until(t_end + 0.05)

@@ -10,7 +10,6 @@ import sys
 
 from mcap.reader import make_reader
 
-from disk_helpers import small_disk, unwritable_dir  # noqa: F401 (fixtures)
 
 JOB = [sys.executable, '-m', 'elbow_tools.main_job', '--quiet']
 NODES = ('reference_node', 'fk_node', 'controller_node', 'plant_sim_node')

@@ -10,7 +10,6 @@ import time
 import pytest
 from mcap.reader import make_reader
 
-from disk_helpers import small_disk, unwritable_dir  # noqa: F401 (fixtures)
 from elbow_common.testing import InProcess
 from elbow_tools.recorder import (SEPARATOR, McapRecorder, definition_from_class, import_message_type,
                                   installed_definition, message_definition, read_mcap)

@@ -1,0 +1,93 @@
+"""The 1 kHz benchmark's arithmetic (elbow_tools.benchmarks): how late and missed cycles,
+latency windows and repeats are counted. The timings themselves are not tested (they
+belong in the benchmark's printout); what is tested is that a known sequence of stamps and
+counters gives the figures it must. (How the driver counts its cycles is CommandGuard's,
+tested in elbow_driver.)"""
+
+import math
+
+import pytest
+
+from elbow_tools import benchmarks as bm
+
+MS = 1_000_000  # ns
+
+
+def test_a_gap_in_the_stamps_counts_its_missing_cycles():
+    stamps = [k * MS for k in range(10)] + [k * MS for k in range(13, 20)]  # 10, 11, 12 missing
+    stats = bm.control_cycle_stats(stamps, [s + 300_000 for s in stamps], 1e-3)
+    assert stats['control_cycles'] == 17
+    assert stats['late_or_missed'] == 3
+    assert stats['late_or_missed_fraction'] == pytest.approx(3 / 20)
+    assert stats['longest_gap_ms'] == pytest.approx(4.0)
+    assert stats['sensor_to_state_median_ms'] == pytest.approx(0.3)
+
+
+def test_jitter_under_half_a_period_is_on_time():
+    stamps = [k * MS + (400_000 if k % 2 else 0) for k in range(100)]  # gaps 1.4 / 0.6 periods
+    assert bm.control_cycle_stats(stamps, stamps, 1e-3)['late_or_missed'] == 0
+
+
+def test_loop_cycles_are_the_plants_missed_cycles_with_their_parts():
+    first = {'cycles': 1000, 'late_cycles': 5, 'commands': 990, 'late_commands': 3, 'missed_cycles': 8}
+    last = {'cycles': 11000, 'late_cycles': 15, 'commands': 10980, 'late_commands': 23,
+            'missed_cycles': 43}
+    stats = bm.loop_cycle_stats(first, last)
+    assert stats['loop_late_or_missed'] == 35  # counted once per cycle by the plant
+    assert stats['loop_late_or_missed_fraction'] == pytest.approx(35 / 10000)
+    assert stats['late_tick_fraction'] == pytest.approx(10 / 10000)
+    assert stats['late_command_fraction'] == pytest.approx(20 / 10000)
+    assert stats['no_command_fraction'] == pytest.approx(10 / 10000)
+
+
+def test_extra_commands_do_not_hide_missing_ones():
+    # a second commander's duty cycles would make commands > cycles: nothing negative
+    zero = dict.fromkeys(('cycles', 'late_cycles', 'commands', 'late_commands', 'missed_cycles'), 0)
+    stats = bm.loop_cycle_stats(zero, {**zero, 'cycles': 100, 'commands': 150})
+    assert stats['no_command_fraction'] == 0 and stats['loop_late_or_missed'] == 0
+
+
+def test_latency_windows_are_read_whole_and_non_overlapping():
+    size = bm.latency_window_size()
+    reports = [(float(k), {'latency_samples': str(n), 'latency_median_ms': str(m),
+                           'latency_p99_ms': str(p), 'latency_max_ms': str(p + 1)})
+               for k, (n, m, p) in enumerate([(size // 2, 9.0, 9.0),  # before the start: ignored
+                                              (size + 10, 0.4, 0.8), (size + 500, 7.0, 7.0),  # overlaps
+                                              (2 * size + 20, 0.5, 1.2), (3 * size + 30, 0.3, 0.9)])]
+    out = bm.windowed(reports, 'latency', start_samples=0)
+    assert out['windows'] == 3
+    assert out['median_ms'] == pytest.approx(0.4)  # median of 0.4, 0.5, 0.3
+    assert out['p99_ms'] == pytest.approx(1.2)  # the worst window
+
+
+def test_a_run_shorter_than_a_window_reports_its_last_figures_flagged():
+    out = bm.windowed([(0.0, {'latency_samples': '10', 'latency_median_ms': '0.5',
+                              'latency_p99_ms': '0.9', 'latency_max_ms': '1.0'})], 'latency', 0)
+    assert out == {'median_ms': 0.5, 'p99_ms': 0.9, 'max_ms': 1.0, 'windows': 0}
+    assert bm.windowed([], 'latency', 0) == {}
+
+
+def test_repeats_are_summarised_by_their_median():
+    runs = [{'config': 'events/best_effort', 'sensor_rate_hz': r, 'latency': {'median_ms': m}}
+            for r, m in ((990.0, 0.4), (995.0, 0.9), (999.0, 0.5))]
+    out = bm.aggregate(runs)
+    assert out['sensor_rate_hz'] == 995.0 and out['latency']['median_ms'] == 0.5
+    assert out['config'] == 'events/best_effort' and out['repeats'] == 3
+
+
+@pytest.mark.parametrize('variant, realtime', [('rt', True), ('rt_diag', True), ('', False),
+                                               ('udp', False), ('rtx', False)])
+def test_realtime_variants_are_rt_and_rt_underscore(variant, realtime):
+    assert bm.is_realtime(variant) is realtime
+
+
+def test_table_rows_carry_loop_and_outside_counts():
+    report = {'graph': {'events/best_effort@rt': {
+        'sensor_rate_hz': 998.0, 'loop_late_or_missed_fraction': 0.004, 'late_or_missed_fraction': 0.006,
+        'plant_late_fraction': 0.001, 'latency': {'median_ms': 0.4, 'p99_ms': 0.7},
+        'fk_processing': {'median_ms': 0.07, 'p99_ms': 0.2}, 'fk_compute': {'median_ms': 0.05, 'p99_ms': 0.1},
+        'cpu_percent': {'plant_sim_node': 30.0}, 'load_average': [0.5, 0.6]}}}
+    row = bm.table(report).splitlines()[2]
+    assert row.startswith('| events/best_effort@rt | 998.0 | 0.400 (0.600) | 0.100 | 0.400 / 0.700 | '
+                          '70.0 / 200.0 (50.0 / 100.0) |')
+    assert math.isclose(float(row.split('|')[-2]), 0.5)
