@@ -57,7 +57,7 @@ def test_topic_echo_list_hz_record(tmp_path):
         # the tools run side by side (each needs its own discovery); the bounds are generous:
         # they only end a hang, nothing is judged against them
         g.start_process('echo', ELBOW + ['topic', 'echo', 'piston_lengths', '--once', '--timeout', '60'])
-        g.start_process('list', ELBOW + ['topic', 'list', '--wait', '5'])
+        g.start_process('list', ELBOW + ['topic', 'list', '--wait', '15'])
         g.start_process('hz', ELBOW + ['topic', 'hz', '/piston_lengths', '--duration', '6',
                                        '--timeout', '60'])
         g.start_process('record', ELBOW + ['record', str(out), 'piston_lengths', '--duration', '15'])

@@ -13,6 +13,8 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -92,13 +94,16 @@ def launcher_graph():
 
 def test_launched_graph_api(fake_prefix, monkeypatch, capsys):
     monkeypatch.setenv('AMENT_PREFIX_PATH', fake_prefix['AMENT_PREFIX_PATH'])
-    with LaunchedGraph(colour=False, sigint_timeout=0.5, sigterm_timeout=2.0) as g:
+    # grace periods far beyond what a fake node takes to obey: only the driver that
+    # ignores SIGINT is escalated, however loaded the machine
+    with LaunchedGraph(colour=False, sigint_timeout=5.0, sigterm_timeout=10.0) as g:
         g.start(elbow_graph(use_sim=False, parameters={'fk_node': {'gain': 2.5}}))
         g.start_process('driver', fake_node_cmd('driver', ignore_sigint=True))
         with pytest.raises(ValueError, match='already running'):
             g.start_process('driver', fake_node_cmd('driver'))
         for name in ('reference_node', 'fk_node', 'controller_node', 'driver'):
-            g.wait_for_log(name, r': ready$', timeout=20)
+            g.wait_for_log(name, r': ready$', timeout=60)  # stderr
+            g.wait_for_log(name, r': started ', timeout=60)  # stdout: its own pipe, own order
         got = started(line for n in ('reference_node', 'fk_node', 'controller_node') for line in g.logs(n))
         # the overrides are one generated file, given to every process, a section per node
         files = {tuple(v['files']) for v in got.values()}
@@ -109,10 +114,10 @@ def test_launched_graph_api(fake_prefix, monkeypatch, capsys):
         first_pid, seen = g.process('fk_node').pid, len(g.logs('fk_node'))
         g.restart('fk_node')
         assert g.process('fk_node').pid != first_pid
-        g.wait_for_log('fk_node', 'got SIGINT', timeout=10, since=seen)
-        g.wait_for_log('fk_node', 'started', timeout=20, since=seen)  # the new one's line
+        g.wait_for_log('fk_node', 'got SIGINT', timeout=60, since=seen)
+        g.wait_for_log('fk_node', 'started', timeout=60, since=seen)  # the new one's line
         g.kill('controller_node', signal.SIGKILL)
-        assert g.wait_exit('controller_node', 10) == -signal.SIGKILL
+        assert g.wait_exit('controller_node', 60) == -signal.SIGKILL
         codes = g.stop()
         assert not g.early_exits  # kill/restart/stop were all asked for
         assert not overrides.exists()  # removed with the graph
@@ -129,10 +134,10 @@ def test_an_early_exit_is_reported_and_a_missing_executable_named(fake_prefix, m
     monkeypatch.setenv('AMENT_PREFIX_PATH', fake_prefix['AMENT_PREFIX_PATH'])
     with LaunchedGraph(echo=False) as g:
         g.start_process('quitter', fake_node_cmd('quitter', exit_after=0.05, exit_code=3))
-        assert g.wait_exit('quitter', 20) == 3
-        assert g.changed.wait(10) and g.early_exits == {'quitter': 3}
+        assert g.wait_exit('quitter', 60) == 3
+        assert g.changed.wait(60) and g.early_exits == {'quitter': 3}
         with pytest.raises(TimeoutError, match='ended'):
-            g.wait_for_log('quitter', 'never printed', timeout=20)
+            g.wait_for_log('quitter', 'never printed', timeout=60)
     assert describe_returncode(3) == 'exit code 3' and describe_returncode(-9) == 'killed by SIGKILL'
     with pytest.raises(LookupError, match="no executable 'nope' in package 'elbow_fk'.*fk_node"):
         find_executable('elbow_fk', 'nope')
@@ -145,7 +150,7 @@ def wrapper_cmd(name: str, *, exit_at_once: bool = False) -> list[str]:
 
 
 def inner_pid(graph, name: str, inner: str) -> int:
-    line = graph.wait_for_log(name, rf'{inner}: started pid=\d+', timeout=20)
+    line = graph.wait_for_log(name, rf'{inner}: started pid=\d+', timeout=60)
     return int(re.search(r'pid=(\d+)', line).group(1))
 
 
@@ -175,7 +180,7 @@ def test_a_group_outlives_its_leader_until_stopped():
         with LaunchedGraph(echo=False) as g:
             g.start_process('wrapper', wrapper_cmd('inner', exit_at_once=True), group=True)
             started_pids.append(inner_pid(g, 'wrapper', 'inner'))
-            assert g.wait_exit('wrapper', 20) == 0  # the shell itself is done
+            assert g.wait_exit('wrapper', 60) == 0  # the shell itself is done
             assert g.running() == ['wrapper']  # ... its node is not
             codes = g.stop()
         assert codes == {'wrapper': 0}
@@ -185,10 +190,21 @@ def test_a_group_outlives_its_leader_until_stopped():
 
 
 def test_run_graph_reports_unclean_stop(capsys):
-    g = LaunchedGraph(colour=False, sigint_timeout=0.3)
-    code = run_graph([], run_time=1.0, graph=g,
-                     extra=[('good', fake_node_cmd('good')),
-                            ('stubborn', fake_node_cmd('stubborn', ignore_sigint=True))])
+    """SIGTERM to the launcher (once both children are ready) stops them: the one that
+    ignores SIGINT is escalated and reported."""
+    g = LaunchedGraph(colour=False, sigint_timeout=5.0)  # ample for 'good', never enough for 'stubborn'
+
+    def terminate_when_ready():
+        for name in ('good', 'stubborn'):
+            while name not in g.names:
+                time.sleep(0.01)
+            g.wait_for_log(name, ': ready$', timeout=60)
+        os.kill(os.getpid(), signal.SIGTERM)  # what a service manager would send run_graph
+    helper = threading.Thread(target=terminate_when_ready, daemon=True)
+    helper.start()
+    code = run_graph([], graph=g, extra=[('good', fake_node_cmd('good')),
+                                         ('stubborn', fake_node_cmd('stubborn', ignore_sigint=True))])
+    helper.join(timeout=60)
     assert code == 1
     err = capsys.readouterr().err
     assert 'stubborn did not stop cleanly (killed by SIGTERM)' in err and 'good did not' not in err
@@ -202,11 +218,11 @@ def test_elbow_launch_ctrl_c_stops_everything(fake_prefix, launcher_graph):
     g = launcher_graph
     g.start_process('launcher', ELBOW + ['launch'], env=fake_prefix)
     for name in GRAPH_NAMES:
-        g.wait_for_log('launcher', rf'^\[{name}\] {name}: ready$', timeout=30)
+        g.wait_for_log('launcher', rf'^\[{name}\] {name}: ready$', timeout=60)
     pids = child_pids(g.logs('launcher'))
     assert len(pids) == 4
     g.kill('launcher', signal.SIGINT)
-    assert g.wait_exit('launcher', 30) == 0, g.logs('launcher')
+    assert g.wait_exit('launcher', 120) == 0, g.logs('launcher')
     logs = g.logs('launcher')
     for name in GRAPH_NAMES:
         assert f'[{name}] {name}: got SIGINT' in logs
@@ -218,9 +234,10 @@ def test_elbow_launch_ctrl_c_stops_everything(fake_prefix, launcher_graph):
 
 def test_elbow_launch_early_death_shuts_down_with_failure(fake_prefix, launcher_graph):
     g = launcher_graph
-    g.start_process('launcher', ELBOW + ['launch', '--set', 'plant_sim_node.exit_after=0.3',
+    # the plant quits 3 s after its start: the others are up by then (they started first)
+    g.start_process('launcher', ELBOW + ['launch', '--set', 'plant_sim_node.exit_after=3',
                                          '--set', 'plant_sim_node.exit_code=3'], env=fake_prefix)
-    assert g.wait_exit('launcher', 40) == 1, g.logs('launcher')
+    assert g.wait_exit('launcher', 120) == 1, g.logs('launcher')
     logs = '\n'.join(g.logs('launcher'))
     assert 'plant_sim_node exited early (exit code 3)' in logs
     assert 'failed: plant_sim_node' in logs
@@ -231,15 +248,15 @@ def test_elbow_launch_early_death_shuts_down_with_failure(fake_prefix, launcher_
 
 def test_elbow_launch_run_time_no_sim_profile_and_set(fake_prefix, launcher_graph):
     g = launcher_graph
-    g.start_process('launcher', ELBOW + ['launch', '--no-sim', '--profile', 'step', '--run-time', '1',
+    g.start_process('launcher', ELBOW + ['launch', '--no-sim', '--profile', 'step', '--run-time', '5',
                                          '--set', 'controller_node.kp=2.5'], env=fake_prefix)
-    assert g.wait_exit('launcher', 40) == 0, g.logs('launcher')
+    assert g.wait_exit('launcher', 120) == 0, g.logs('launcher')
     got = started(g.logs('launcher'))
     assert set(got) == {'reference_node', 'fk_node', 'controller_node'}  # no plant
     assert got['reference_node']['params'] == {'profile': 'step'}
     assert got['controller_node']['params'] == {'kp': 2.5}
     assert len({tuple(v['files']) for v in got.values()}) == 1  # one overrides file for all
-    assert any('run time of 1 s over' in line for line in g.logs('launcher'))
+    assert any('run time of 5 s over' in line for line in g.logs('launcher'))
 
 
 def test_elbow_launch_container_deployment(fake_prefix, launcher_graph):
@@ -251,7 +268,8 @@ def test_elbow_launch_container_deployment(fake_prefix, launcher_graph):
                                          '--set', 'elbow_container.executor=single_threaded',
                                          '--set', 'fk_node.refinement_steps=2'], env=fake_prefix)
     for name in (graph_mod.CONTAINER, 'plant_sim_node'):
-        g.wait_for_log('launcher', rf'^\[{name}\] {name}: ready$', timeout=30)
+        g.wait_for_log('launcher', rf'^\[{name}\] {name}: ready$', timeout=60)
+        g.wait_for_log('launcher', rf'^\[{name}\] {name}: started ', timeout=60)
     got = started(g.logs('launcher'))
     assert set(got) == {graph_mod.CONTAINER, 'plant_sim_node'}
     container = got[graph_mod.CONTAINER]
@@ -262,16 +280,16 @@ def test_elbow_launch_container_deployment(fake_prefix, launcher_graph):
                                    'executor': 'single_threaded'}
     assert yaml.safe_load(Path(overrides).read_text())['/**/fk_node'] == {'ros__parameters': {'refinement_steps': 2}}
     g.kill('launcher', signal.SIGINT)
-    assert g.wait_exit('launcher', 30) == 0, g.logs('launcher')
+    assert g.wait_exit('launcher', 120) == 0, g.logs('launcher')
 
 
 def test_elbow_launch_keep_going(fake_prefix, launcher_graph):
     g = launcher_graph
-    g.start_process('launcher', ELBOW + ['launch', '--keep-going', '--run-time', '1.5',
+    g.start_process('launcher', ELBOW + ['launch', '--keep-going', '--run-time', '5',
                                          '--set', 'fk_node.exit_after=0.2'], env=fake_prefix)
-    assert g.wait_exit('launcher', 40) == 1
+    assert g.wait_exit('launcher', 120) == 1
     logs = '\n'.join(g.logs('launcher'))
-    assert 'fk_node exited early (exit code 0)' in logs and 'run time of 1.5 s over' in logs
+    assert 'fk_node exited early (exit code 0)' in logs and 'run time of 5 s over' in logs
     assert '[controller_node] controller_node: got SIGINT' in logs
 
 
