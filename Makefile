@@ -2,7 +2,8 @@
 # Every step is a stamp, so a second `make setup` with nothing changed does nothing.
 #
 #   make run            the main job: the simulated arm tracks the paper's trapezoids
-#   make test           the default test tier: unit and in-process node tests (deterministic)
+#   make test           the README's test command: test-unit, then test-graph (deterministic)
+#   make test-unit      unit and in-process node tests
 #   make test-graph     real node processes over DDS: faults, rogues, deployments (behaviour)
 #   make test-timing    rates, latencies, detection times against thresholds (a quiet machine)
 #   make bench          the 1 kHz benchmark (elbow bench); make study: the paper's Tables 1-3
@@ -33,7 +34,7 @@ COLCON_TEST := colcon --log-base log$(SUFFIX) test --build-base build$(SUFFIX) \
   summary+ --return-code-on-test-failure
 TEST_RESULT := colcon test-result --test-result-base build$(SUFFIX)
 
-.PHONY: setup run test test-graph test-timing bench study table3 clean
+.PHONY: setup run test test-unit test-graph test-timing bench study table3 clean
 .DEFAULT_GOAL := setup
 
 setup: $(STAMPS)/build
@@ -65,6 +66,9 @@ run: setup
 	$(ENV) elbow job $(ARGS)
 
 test: setup
+	$(ENV) ELBOW_TEST_TIER=default,graph $(COLCON_TEST) $(ARGS) && $(TEST_RESULT)
+
+test-unit: setup
 	$(ENV) ELBOW_TEST_TIER=default $(COLCON_TEST) $(ARGS) && $(TEST_RESULT)
 
 test-graph: setup

@@ -37,8 +37,9 @@ from elbow_msgs.msg import Topics
 from elbow_control.references import PROFILE_KINDS as PROFILES
 from elbow_control.references import reference_params
 
-#: when reference_node starts its profile (its parameter 'start')
-REFERENCE_STARTS = next(p.choices for p in reference_params() if p.name == 'start')
+#: when reference_node starts its profile (its parameter 'start'), and its declared default
+_START = next(p for p in reference_params() if p.name == 'start')
+REFERENCE_STARTS, REFERENCE_START_DEFAULT = _START.choices, _START.default
 
 
 # Roles: what a node does in the loop (a hardware driver takes the 'plant' role).

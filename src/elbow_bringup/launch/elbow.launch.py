@@ -57,14 +57,18 @@ def _fail_on_error(event, context):
 
 
 def _launch_setup(context, *args, **kwargs):
-    from elbow_bringup.graph import elbow_graph, overrides_yaml, with_overrides_file
+    from elbow_bringup.graph import (REFERENCE_START_DEFAULT, elbow_graph, overrides_yaml,
+                                     with_overrides_file)
 
     csv_file = LaunchConfiguration('csv_file').perform(context)
     params_file = LaunchConfiguration('params_file').perform(context)
-    reference = {'start': LaunchConfiguration('reference_start').perform(context)}
+    reference = {}
+    start = LaunchConfiguration('reference_start').perform(context)
+    if start != REFERENCE_START_DEFAULT:  # the node's declared default stays the one default
+        reference['start'] = start
     if csv_file:
         reference['csv_file'] = os.path.abspath(csv_file)
-    parameters = {'reference_node': reference}
+    parameters = {'reference_node': reference} if reference else {}
     specs = elbow_graph(use_sim=_flag(context, 'use_sim'),
                         profile=LaunchConfiguration('profile').perform(context),
                         parameters=parameters, realtime=_flag(context, 'realtime'),
@@ -94,7 +98,7 @@ def _launch_setup(context, *args, **kwargs):
 
 
 def generate_launch_description():
-    from elbow_bringup.graph import DEPLOYMENTS, PROFILES, REFERENCE_STARTS
+    from elbow_bringup.graph import DEPLOYMENTS, PROFILES, REFERENCE_START_DEFAULT, REFERENCE_STARTS
 
     return LaunchDescription([
         RegisterEventHandler(OnProcessExit(on_exit=_fail_on_error)),
@@ -109,7 +113,7 @@ def generate_launch_description():
         DeclareLaunchArgument('profile', default_value='trapezoid', choices=list(PROFILES),
                               description='reference profile of reference_node (profile csv needs '
                                           'csv_file)'),
-        DeclareLaunchArgument('reference_start', default_value='on_subscriber',
+        DeclareLaunchArgument('reference_start', default_value=REFERENCE_START_DEFAULT,
                               choices=list(REFERENCE_STARTS),
                               description='when the reference profile starts: when the controller '
                                           'subscribes, at once, or on /reference_node/start'),

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from elbow_bringup.graph import (CONTAINER, DEPLOYMENTS, NODE_NAMES, PROFILES, TOPIC_TYPES, ProcessSpec,
+from elbow_bringup.graph import (CONTAINER, DEPLOYMENTS, NODE_NAMES, PROFILES, REFERENCE_STARTS, TOPIC_TYPES, ProcessSpec,
                                  elbow_graph, namespace_of, overrides_yaml, realtime_file,
                                  with_overrides_file)
 from elbow_common.node_main import process_params
@@ -183,6 +183,14 @@ _STUBS = {
         class Shutdown(_Action):
             def __init__(self, *, reason='reason not given'):
                 self.reason = reason
+        class RegisterEventHandler(_Action):
+            def __init__(self, event_handler):
+                self.event_handler = event_handler
+        ''',
+    'launch/event_handlers.py': '''
+        class OnProcessExit:
+            def __init__(self, *, target_action=None, on_exit=None):
+                self.target_action, self.on_exit = target_action, on_exit
         ''',
     'launch/substitutions.py': '''
         class LaunchConfiguration:
@@ -209,7 +217,8 @@ _STUBS = {
                 self.kwargs = kwargs
         ''',
 }
-DEFAULTS = {'use_sim': 'true', 'deployment': 'processes', 'profile': 'trapezoid', 'csv_file': '',
+DEFAULTS = {'use_sim': 'true', 'deployment': 'processes', 'profile': 'trapezoid',
+            'reference_start': 'on_subscriber', 'csv_file': '',
             'namespace': '', 'params_file': '', 'realtime': 'false', 'run_time': '0'}
 
 
@@ -258,12 +267,35 @@ def test_launch_arguments_and_their_choices(launch_file):
     assert {n: a.default_value for n, a in declared.items()} == DEFAULTS
     assert declared['deployment'].choices == list(DEPLOYMENTS)
     assert declared['profile'].choices == list(PROFILES)
+    assert declared['reference_start'].choices == list(REFERENCE_STARTS)
     for flag in ('use_sim', 'realtime'):
         assert declared[flag].choices == ['true', 'false']
     for free in ('csv_file', 'namespace', 'params_file', 'run_time'):
         assert declared[free].choices is None
     assert all(a.description for a in declared.values())
     assert type(entities[-1]).__name__ == 'OpaqueFunction'  # resolved at launch time
+
+
+class ExitEvent:
+    def __init__(self, name, returncode):
+        self.action = type('Action', (), {'name': name})()
+        self.returncode = returncode
+
+
+@pytest.mark.parametrize('shutting_down', [False, True])
+def test_a_process_failing_fails_the_launch_unless_we_stopped_it(launch_file, shutting_down):
+    # launch's own exit code ignores child statuses; the handler's exception is what makes
+    # `ros2 launch` exit 1 when, say, fk_node refuses its network at start-up.
+    module, _ = launch_file
+    (handler,) = [e.event_handler for e in module.generate_launch_description().entities
+                  if type(e).__name__ == 'RegisterEventHandler']
+    context = type('Context', (), {'is_shutdown': shutting_down})()
+    handler.on_exit(ExitEvent('fk_node-2', 0), context)  # a clean exit is not a failure
+    if shutting_down:
+        handler.on_exit(ExitEvent('fk_node-2', -15), context)  # SIGTERM from our own shutdown
+    else:
+        with pytest.raises(module.ProcessFailed, match='fk_node-2 exited with status 1'):
+            handler.on_exit(ExitEvent('fk_node-2', 1), context)
 
 
 def assert_nodes_match(nodes, specs):
@@ -294,14 +326,14 @@ def test_arguments_reach_the_processes_through_one_overrides_file(launch_file, t
     monkeypatch.chdir(tmp_path)  # relative paths are made absolute against the launch's cwd
     nodes, others = actions_for(launch_file, deployment='container', profile='csv', csv_file='way.csv',
                                 params_file='mine.yaml', realtime='true', namespace='arm1',
-                                run_time='30')
+                                run_time='30', reference_start='on_request')
     assert_nodes_match(nodes, elbow_graph(deployment='container', profile='csv', namespace='arm1'))
     files = {tuple(n.parameters) for n in nodes}
     assert len(files) == 1  # the same files for every process
     mine, realtime, overrides = next(iter(files))
     assert mine == str(tmp_path / 'mine.yaml') and realtime == realtime_file('container')
     assert yaml.safe_load(Path(overrides).read_text()) == {'/**/reference_node': {'ros__parameters': {
-        'profile': 'csv', 'csv_file': str(tmp_path / 'way.csv')}}}
+        'profile': 'csv', 'csv_file': str(tmp_path / 'way.csv'), 'start': 'on_request'}}}
     assert all(n.namespace == 'arm1' for n in nodes)
     (timer,) = others
     assert timer.period == 30.0 and type(timer.actions[0]).__name__ == 'Shutdown'

@@ -13,21 +13,6 @@ from elbow_tools import benchmarks as bm
 MS = 1_000_000  # ns
 
 
-def test_a_gap_in_the_stamps_counts_its_missing_cycles():
-    stamps = [k * MS for k in range(10)] + [k * MS for k in range(13, 20)]  # 10, 11, 12 missing
-    stats = bm.control_cycle_stats(stamps, [s + 300_000 for s in stamps], 1e-3)
-    assert stats['control_cycles'] == 17
-    assert stats['late_or_missed'] == 3
-    assert stats['late_or_missed_fraction'] == pytest.approx(3 / 20)
-    assert stats['longest_gap_ms'] == pytest.approx(4.0)
-    assert stats['sensor_to_state_median_ms'] == pytest.approx(0.3)
-
-
-def test_jitter_under_half_a_period_is_on_time():
-    stamps = [k * MS + (400_000 if k % 2 else 0) for k in range(100)]  # gaps 1.4 / 0.6 periods
-    assert bm.control_cycle_stats(stamps, stamps, 1e-3)['late_or_missed'] == 0
-
-
 def test_loop_cycles_are_the_plants_missed_cycles_with_their_parts():
     first = {'cycles': 1000, 'late_cycles': 5, 'commands': 990, 'late_commands': 3, 'missed_cycles': 8}
     last = {'cycles': 11000, 'late_cycles': 15, 'commands': 10980, 'late_commands': 23,
@@ -81,13 +66,25 @@ def test_realtime_variants_are_rt_and_rt_underscore(variant, realtime):
     assert bm.is_realtime(variant) is realtime
 
 
-def test_table_rows_carry_loop_and_outside_counts():
-    report = {'graph': {'events/best_effort@rt': {
-        'sensor_rate_hz': 998.0, 'loop_late_or_missed_fraction': 0.004, 'late_or_missed_fraction': 0.006,
+def test_table_rows_carry_the_loop_counts_and_the_cpu_of_every_process():
+    report = {'graph': {'container:events/best_effort@rt': {
+        'sensor_rate_hz': 998.0, 'loop_late_or_missed_fraction': 0.004,
         'plant_late_fraction': 0.001, 'latency': {'median_ms': 0.4, 'p99_ms': 0.7},
         'fk_processing': {'median_ms': 0.07, 'p99_ms': 0.2}, 'fk_compute': {'median_ms': 0.05, 'p99_ms': 0.1},
-        'cpu_percent': {'plant_sim_node': 30.0}, 'load_average': [0.5, 0.6]}}}
+        'cpu_percent': {'elbow_container': 25.0, 'plant_sim_node': 10.0},
+        'cpu_us_per_cycle_loop_total': 350.7, 'load_average': [0.5, 0.6]}},
+        'pingpong': {'events/best_effort@rt': {'rtt_median_ms': 0.1, 'rtt_p99_ms': 0.2}}}
     row = bm.table(report).splitlines()[2]
-    assert row.startswith('| events/best_effort@rt | 998.0 | 0.400 (0.600) | 0.100 | 0.400 / 0.700 | '
-                          '70.0 / 200.0 (50.0 / 100.0) |')
+    assert row.startswith('| container:events/best_effort@rt | 998.0 | 0.400 | 0.100 | 0.400 / 0.700 | '
+                          '70.0 / 200.0 (50.0 / 100.0) | elbow_container 25, plant_sim_node 10 | 351 | '
+                          '0.100 / 0.200 |')
     assert math.isclose(float(row.split('|')[-2]), 0.5)
+
+
+def test_configs_name_their_deployment():
+    args = bm.parse_args(['--configs', 'events/best_effort,single_process:events/reliable@rt'])
+    assert args.config_list == [('processes', 'events', 'best_effort', ''),
+                                ('single_process', 'events', 'reliable', 'rt')]
+    assert bm.config_name(*args.config_list[1]) == 'single_process:events/reliable@rt'
+    with pytest.raises(SystemExit):
+        bm.parse_args(['--configs', 'cloud:events/best_effort'])

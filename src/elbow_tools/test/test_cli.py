@@ -47,6 +47,7 @@ def test_rate_statistics():
     assert math.isclose(stats['min'], 0.1) and rate_statistics([1.0]) is None
 
 
+@pytest.mark.graph
 def test_topic_echo_list_hz_record(tmp_path):
     from elbow_tools.recorder import read_mcap
     out = tmp_path / 'cli.mcap'
@@ -79,6 +80,7 @@ def test_topic_echo_list_hz_record(tmp_path):
     assert any(line == f'/piston_lengths: {len(recorded)} message(s)' for line in g.logs('record'))
 
 
+@pytest.mark.graph
 def test_echo_of_a_topic_that_never_comes_fails_in_one_line(launched):
     launched.start_process('echo', ELBOW + ['topic', 'echo', 'no_such_topic', '--timeout', '3'])
     assert launched.wait_exit('echo', 120) == 1
@@ -97,6 +99,7 @@ def dds_receive_threads(pid: int) -> list[str]:
     return sorted(n for n in names if re.fullmatch(r'dds\.(udp|shm)\.\d+', n))
 
 
+@pytest.mark.graph
 def test_cli_tools_join_with_the_nodes_dds_profile(monkeypatch):
     """`elbow` tools set the nodes' Fast DDS profile for themselves (use_dds_profile), so
     they offer no shared-memory port a node would write into: stopped there (Ctrl-Z on an

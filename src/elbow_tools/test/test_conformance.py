@@ -93,6 +93,7 @@ def run_suite(args: list[str], driver: list[str], json_path, timeout: float = 60
     return proc, report
 
 
+@pytest.mark.graph
 def test_broken_driver_fails_the_behavioural_clauses_it_breaks(tmp_path):
     """It ignores the timeout, clamps 1.5 to 1 and takes nanosec >= 1e9: exactly those
     clauses fail; the NaN class (which it still refuses), discovery and shutdown pass."""
@@ -116,6 +117,7 @@ def test_broken_driver_fails_the_behavioural_clauses_it_breaks(tmp_path):
     assert 'FAIL  command_timeout' in proc.stdout and 'FAIL  bad_out_of_range' in proc.stdout
 
 
+@pytest.mark.graph
 def test_simulator_passes_every_behavioural_clause(tmp_path):
     """`elbow conformance -- plant_sim_node`: every behavioural clause PASS, exit status 0;
     the timing clauses reported with their figures, not judged."""

@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 from mcap.reader import make_reader
 
 
@@ -19,11 +20,14 @@ def error_lines(stderr: str) -> list[str]:
     return [line for line in stderr.splitlines() if line.startswith('elbow job: error:')]
 
 
+@pytest.mark.graph
 def test_a_full_disk_stops_the_job_cleanly(small_disk):
     """256 KiB fill within seconds of the graph's topics: the job stops the graph (every node
     exits 0: the plant closes its valves on the way out), says so in one line, exits 1,
     and the MCAP written so far opens with the standard reader."""
-    r = subprocess.run(JOB + ['--out', str(small_disk), '--run-time', '600'], capture_output=True,
+    # --record-all: the 1 kHz streams fill the disk in seconds
+    r = subprocess.run(JOB + ['--out', str(small_disk), '--run-time', '600', '--record-all'],
+                       capture_output=True,
                        text=True, timeout=900)
     assert r.returncode == 1, r.stdout + r.stderr
     assert 'Traceback' not in r.stderr, r.stderr

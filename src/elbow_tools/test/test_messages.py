@@ -9,6 +9,8 @@ import pytest
 
 from process_helpers import FIXTURES
 
+pytestmark = pytest.mark.graph  # real node processes over DDS
+
 
 @pytest.mark.parametrize('type_name', ['PistonLengths', 'ElbowAngles', 'DutyCycles', 'ControllerState'])
 def test_message_round_trips_between_two_processes(type_name):

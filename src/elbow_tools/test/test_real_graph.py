@@ -8,6 +8,8 @@ from elbow_bringup.graph import DEPLOYMENTS, elbow_graph
 from elbow_tools.launcher import LaunchedGraph
 from elbow_tools.observer import Observer
 
+pytestmark = pytest.mark.graph  # real node processes over DDS
+
 
 @pytest.mark.parametrize('deployment', DEPLOYMENTS)
 def test_real_graph_comes_up_and_stops_cleanly(deployment):
