@@ -87,7 +87,7 @@ def _link(ct, st, cp, sp, px, py, pz, bx, by, bz):
 
 class JointPositions:
     """``positions(theta, phi)``: the positions of ``JOINT_STATE_NAMES`` for a pose [rad, m].
-    The pose must be finite (fk_node publishes only validated poses)."""
+    A non-finite pose is a ValueError, never NaN positions (fk_node passes validated poses)."""
 
     def __init__(self, geometry: Geometry):
         self.geometry = geometry
@@ -102,6 +102,8 @@ class JointPositions:
             self._pistons.append((*p, *b, columns))
 
     def __call__(self, theta: float, phi: float) -> tuple[float, ...]:
+        if not (math.isfinite(theta) and math.isfinite(phi)):
+            raise ValueError(f'joint positions of a non-finite pose: theta={theta!r}, phi={phi!r}')
         ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi)
         rest = self._rest
         lengths, mounts = [], []
