@@ -129,8 +129,8 @@ class ElbowScene:
                                                           colours)):
             tx, ty, tz = rotate(*p)
             ax, ay, az = tx - bx, ty - by, tz - bz
+            length = math.sqrt(ax * ax + ay * ay + az * az)
             moving.append(Part(PISTON_PARTS[i], 6 + i, CYLINDER,
                                ((bx + tx) / 2.0, (by + ty) / 2.0, (bz + tz) / 2.0),
-                               axis_quaternion(ax, ay, az),
-                               (diameter, diameter, math.sqrt(ax * ax + ay * ay + az * az)), colour))
+                               axis_quaternion(ax, ay, az), (diameter, diameter, length), colour))
         return self._static + tuple(moving)

@@ -90,7 +90,8 @@ def joint_limits(geometry: Geometry, plant: PlantParams) -> dict[str, JointLimit
     limits = {
         THETA_JOINT: JointLimit(*geometry.theta_limits, _round_down(velocity[0]),
                                 _round_down(effort[0])),
-        PHI_JOINT: JointLimit(*geometry.phi_limits, _round_down(velocity[1]), _round_down(effort[1])),
+        PHI_JOINT: JointLimit(*geometry.phi_limits, _round_down(velocity[1]),
+                              _round_down(effort[1])),
     }
     for i, name in enumerate(PISTON_JOINTS):
         limits[name] = JointLimit(plant.stroke_min_m[i], plant.stroke_max_m[i],
@@ -192,7 +193,8 @@ def urdf_xml(geometry: Geometry | None = None, plant: PlantParams | None = None)
     _joint(robot, PHI_JOINT, 'revolute', BASE_FRAME, FLEXION_LINK, (1.0, 0.0, 0.0),
            limit=limits[PHI_JOINT],
            comment='flexion phi (paper Eq. 1: R = Rx(phi) Rz(theta)); velocity and effort: what '
-                   'the joint alone is guaranteed over the workspace (elbow_description.urdf.joint_limits)')
+                   'the joint alone is guaranteed over the workspace '
+                   '(elbow_description.urdf.joint_limits)')
     _joint(robot, THETA_JOINT, 'revolute', FLEXION_LINK, FOREARM_LINK, (0.0, 0.0, 1.0),
            limit=limits[THETA_JOINT], comment='pronation/supination theta, about the forearm axis')
 
@@ -236,7 +238,8 @@ def main(argv=None) -> int:
                                  'mechanism, generated from a geometry file.')
     ap.add_argument('--geometry', default='', metavar='FILE',
                     help='mechanism geometry YAML (default: the shipped elbow_fk geometry.yaml)')
-    ap.add_argument('--output', '-o', default='', metavar='FILE', help='write FILE instead of printing')
+    ap.add_argument('--output', '-o', default='', metavar='FILE',
+                    help='write FILE instead of printing')
     args = ap.parse_args(argv)
     try:
         text = urdf_xml(Geometry.from_yaml(args.geometry or None))

@@ -107,7 +107,8 @@ class JointPositions:
         ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi)
         rest = self._rest
         lengths, mounts = [], []
-        for px, py, pz, bx, by, bz, ((c0x, c0y, c0z), (c1x, c1y, c1z), (c2x, c2y, c2z)) in self._pistons:
+        for px, py, pz, bx, by, bz, columns in self._pistons:
+            (c0x, c0y, c0z), (c1x, c1y, c1z), (c2x, c2y, c2z) = columns
             x, u = ct * px - st * py, st * px + ct * py
             ax, ay, az = x - bx, cp * u - sp * pz - by, sp * u + cp * pz - bz
             lengths.append(math.sqrt(ax * ax + ay * ay + az * az) - rest)
