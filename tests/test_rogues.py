@@ -63,7 +63,7 @@ def test_control_resumes_gently_after_a_two_second_stall(launched, watch, target
 
 def test_safety_limits_cannot_be_loosened_at_run_time(launched, observer):
     from elbow_bringup.graph import elbow_graph
-    launched.start(elbow_graph())
+    launched.start(elbow_graph(visualize=False))
     observer.wait_for_topics({'/' + Topics.DUTY_CYCLES: (1, 1)}, timeout=30.0)
     # looser values inside each range (rclpy itself refuses what lies outside)
     for node, name, loose, tight in (('/plant_sim_node', 'command_timeout_s', 0.1, 0.02),

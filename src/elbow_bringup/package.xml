@@ -15,6 +15,7 @@
   <exec_depend>elbow_fk</exec_depend>
   <exec_depend>elbow_control</exec_depend>
   <exec_depend>elbow_plant_sim</exec_depend>
+  <exec_depend>elbow_description</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>launch_testing</test_depend>

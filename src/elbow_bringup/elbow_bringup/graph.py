@@ -9,6 +9,8 @@ ament_index_python, to find installed files).
     reference_node --reference_angles--> controller_node --duty_cycles--> plant_sim_node
                                               ^                                 |
                                               +---elbow_angles-- fk_node <--piston_lengths
+                                                                    |
+    elbow_visualizer (display, outside the loop) <--joint_states----+  --elbow_markers--> RViz
 
 Deployments (``DEPLOYMENTS``):
 
@@ -44,6 +46,7 @@ REFERENCE_STARTS, REFERENCE_START_DEFAULT = _START.choices, _START.default
 
 # Roles: what a node does in the loop (a hardware driver takes the 'plant' role).
 REFERENCE, FK, CONTROLLER, PLANT = 'reference', 'fk', 'controller', 'plant'
+DISPLAY = 'display'  # outside the loop: markers for RViz / Foxglove
 DEPLOYMENTS = ('processes', 'container', 'single_process')
 CONTAINER = 'elbow_container'
 
@@ -54,6 +57,8 @@ TOPIC_TYPES: dict[str, str] = {
     Topics.REFERENCE_ANGLES: 'elbow_msgs/msg/ElbowAngles',
     Topics.DUTY_CYCLES: 'elbow_msgs/msg/DutyCycles',
     Topics.CONTROLLER_STATE: 'elbow_msgs/msg/ControllerState',
+    Topics.JOINT_STATES: 'sensor_msgs/msg/JointState',
+    Topics.MARKERS: 'visualization_msgs/msg/MarkerArray',
 }
 
 
@@ -74,14 +79,18 @@ class NodeSpec:
 NODES = (
     NodeSpec('reference_node', 'elbow_control', 'reference_node', REFERENCE,
              (Topics.REFERENCE_ANGLES,), ()),
-    NodeSpec('fk_node', 'elbow_fk', 'fk_node', FK, (Topics.MEASURED_ANGLES,), (Topics.PISTON_LENGTHS,)),
+    NodeSpec('fk_node', 'elbow_fk', 'fk_node', FK, (Topics.MEASURED_ANGLES, Topics.JOINT_STATES),
+             (Topics.PISTON_LENGTHS,)),
     NodeSpec('controller_node', 'elbow_control', 'controller_node', CONTROLLER,
              (Topics.DUTY_CYCLES, Topics.CONTROLLER_STATE),
              (Topics.REFERENCE_ANGLES, Topics.MEASURED_ANGLES)),
     NodeSpec('plant_sim_node', 'elbow_plant_sim', 'plant_sim_node', PLANT,
              (Topics.PISTON_LENGTHS,), (Topics.DUTY_CYCLES,)),
+    NodeSpec('elbow_visualizer', 'elbow_description', 'elbow_visualizer', DISPLAY,
+             (Topics.MARKERS,), (Topics.JOINT_STATES, Topics.CONTROLLER_STATE)),
 )
 NODE_NAMES = tuple(n.name for n in NODES)
+LOOP_NODE_NAMES = tuple(n.name for n in NODES if n.role != DISPLAY)
 
 
 @dataclass(frozen=True)
@@ -163,7 +172,7 @@ def realtime_file(deployment: str) -> str:
 def elbow_graph(use_sim: bool = True, profile: str = 'trapezoid',
                 parameters: dict[str, dict] | None = None, realtime: bool = False,
                 deployment: str = 'processes', namespace: str = '',
-                params_files: tuple[str, ...] = ()) -> list[ProcessSpec]:
+                params_files: tuple[str, ...] = (), visualize: bool = True) -> list[ProcessSpec]:
     """The processes of the elbow loop, in start order.
 
     ``use_sim=False`` leaves ``plant_sim_node`` out so a hardware driver (started
@@ -171,7 +180,8 @@ def elbow_graph(use_sim: bool = True, profile: str = 'trapezoid',
     reference_node's profile; ``parameters`` maps node name (or ``elbow_container``, for the
     process parameters of a container) -> {parameter: value}, applied after
     ``params_files`` (naming a node that is not in this graph is a ValueError);
-    ``realtime`` adds the deployment's scheduling file; ``namespace`` moves the whole graph.
+    ``realtime`` adds the deployment's scheduling file; ``namespace`` moves the whole graph;
+    ``visualize=False`` leaves ``elbow_visualizer`` out.
     """
     if deployment not in DEPLOYMENTS:
         raise ValueError(f'deployment {deployment!r}: expected one of {", ".join(DEPLOYMENTS)}')
@@ -180,13 +190,15 @@ def elbow_graph(use_sim: bool = True, profile: str = 'trapezoid',
     if deployment == 'single_process' and not use_sim:
         raise ValueError('deployment single_process holds the simulator: with a hardware driver '
                          'use container or processes (the driver must be its own process)')
-    nodes = [n for n in NODES if use_sim or n.role != PLANT]
+    nodes = [n for n in NODES if (use_sim or n.role != PLANT) and (visualize or n.role != DISPLAY)]
+    loop = [n for n in nodes if n.role != DISPLAY]
     if deployment == 'processes':
-        groups = [(n,) for n in nodes]
+        groups = [(n,) for n in loop]
     elif deployment == 'container':
-        groups = [tuple(n for n in nodes if n.role != PLANT)] + [(n,) for n in nodes if n.role == PLANT]
+        groups = [tuple(n for n in loop if n.role != PLANT)] + [(n,) for n in loop if n.role == PLANT]
     else:
-        groups = [tuple(nodes)]
+        groups = [tuple(loop)]
+    groups += [(n,) for n in nodes if n.role == DISPLAY]
     composed = any(len(g) > 1 for g in groups)
     overrides = {n: dict(v) for n, v in (parameters or {}).items()}
     known = [n.name for n in nodes] + ([CONTAINER] if composed else [])
@@ -220,6 +232,8 @@ def executor_and_qos(deployment: str, executor: str | None = None,
     reliable); None leaves one alone."""
     out: dict[str, dict] = {}
     for node in NODES:
+        if node.role == DISPLAY:  # outside the loop: its own defaults
+            continue
         if reliability is not None and node.role != REFERENCE:
             out.setdefault(node.name, {})['qos_reliability'] = reliability
         composed = deployment == 'single_process' or (deployment == 'container' and node.role != PLANT)

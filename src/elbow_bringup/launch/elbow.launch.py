@@ -69,7 +69,7 @@ def _launch_setup(context, *args, **kwargs):
     if csv_file:
         reference['csv_file'] = os.path.abspath(csv_file)
     parameters = {'reference_node': reference} if reference else {}
-    specs = elbow_graph(use_sim=_flag(context, 'use_sim'),
+    specs = elbow_graph(use_sim=_flag(context, 'use_sim'), visualize=_flag(context, 'visualize'),
                         profile=LaunchConfiguration('profile').perform(context),
                         parameters=parameters, realtime=_flag(context, 'realtime'),
                         deployment=LaunchConfiguration('deployment').perform(context),
@@ -105,6 +105,9 @@ def generate_launch_description():
         DeclareLaunchArgument('use_sim', default_value='true', choices=_BOOLEAN,
                               description="run plant_sim_node; 'false' leaves it out so a hardware "
                                           'driver can publish piston_lengths and take duty_cycles'),
+        DeclareLaunchArgument('visualize', default_value='true', choices=_BOOLEAN,
+                              description='run elbow_visualizer (its own process, outside the '
+                                          'loop): the arm as elbow_markers for RViz / Foxglove'),
         DeclareLaunchArgument('deployment', default_value='processes', choices=list(DEPLOYMENTS),
                               description='processes: one process per node; container: reference, '
                                           'fk and controller in one process (elbow_container), the '

@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from elbow_bringup.graph import (CONTAINER, DEPLOYMENTS, NODE_NAMES, PROFILES, REFERENCE_STARTS, TOPIC_TYPES, ProcessSpec,
-                                 elbow_graph, namespace_of, overrides_yaml, realtime_file,
+from elbow_bringup.graph import (CONTAINER, DEPLOYMENTS, LOOP_NODE_NAMES, NODE_NAMES, PROFILES,
+                                 REFERENCE_STARTS, TOPIC_TYPES, ProcessSpec, elbow_graph,
+                                 executor_and_qos, namespace_of, overrides_yaml, realtime_file,
                                  with_overrides_file)
 from elbow_common.node_main import process_params
 from elbow_common.parameter_files import load_ros_parameters
@@ -36,7 +37,8 @@ def process_node(spec: ProcessSpec) -> str:
 def test_processes_deployment_is_one_process_per_node():
     specs = elbow_graph()
     assert [s.name for s in specs] == list(NODE_NAMES)
-    assert [s.roles for s in specs] == [('reference',), ('fk',), ('controller',), ('plant',)]
+    assert [s.roles for s in specs] == [('reference',), ('fk',), ('controller',), ('plant',),
+                                        ('display',)]
     for spec in specs:
         assert not spec.composed and spec.arguments == () and spec.params_files == ()
         assert spec.ros_arguments() == ['--ros-args', '-r', f'__node:={spec.name}']
@@ -49,26 +51,28 @@ def test_processes_deployment_is_one_process_per_node():
 
 def test_container_deployment_keeps_the_plant_apart():
     specs = elbow_graph(deployment='container')
-    assert [s.name for s in specs] == [CONTAINER, 'plant_sim_node']
-    container, plant = specs
+    assert [s.name for s in specs] == [CONTAINER, 'plant_sim_node', 'elbow_visualizer']
+    container, plant, visualizer = specs
     assert container.composed and container.package == 'elbow_bringup' and container.executable == CONTAINER
     assert container.arguments == ('reference_node', 'fk_node', 'controller_node')
     assert [n.name for n in container.nodes] == list(container.arguments)
     # a container takes its node list as arguments and no __node remap (it would rename all)
     assert container.ros_arguments() == [*container.arguments, '--ros-args']
     assert plant.ros_arguments() == ['--ros-args', '-r', '__node:=plant_sim_node']
-    assert set(container.publishes) | set(plant.publishes) == set(TOPIC_TYPES)
+    assert set(container.publishes) | set(plant.publishes) | set(visualizer.publishes) == set(TOPIC_TYPES)
 
 
 def test_single_process_holds_all_four_and_only_with_the_simulator():
-    (spec,) = elbow_graph(deployment='single_process')
-    assert spec.composed and spec.arguments == tuple(NODE_NAMES)
+    spec, visualizer = elbow_graph(deployment='single_process')
+    assert spec.composed and spec.arguments == tuple(LOOP_NODE_NAMES)
+    assert not visualizer.composed and visualizer.roles == ('display',)
     with pytest.raises(ValueError, match='single_process holds the simulator'):
         elbow_graph(deployment='single_process', use_sim=False)
 
 
-@pytest.mark.parametrize('deployment, names', [('processes', ['reference_node', 'fk_node', 'controller_node']),
-                                               ('container', [CONTAINER])])
+@pytest.mark.parametrize('deployment, names', [
+    ('processes', ['reference_node', 'fk_node', 'controller_node', 'elbow_visualizer']),
+    ('container', [CONTAINER, 'elbow_visualizer'])])
 def test_without_the_simulator_a_driver_takes_the_plants_place(deployment, names):
     specs = elbow_graph(use_sim=False, deployment=deployment)
     assert [s.name for s in specs] == names
@@ -80,11 +84,24 @@ def test_without_the_simulator_a_driver_takes_the_plants_place(deployment, names
         elbow_graph(use_sim=False, deployment=deployment, parameters={'plant_sim_node': {'a': 1}})
 
 
+@pytest.mark.parametrize('deployment', DEPLOYMENTS)
+def test_the_visualizer_is_outside_the_loop_and_can_be_left_out(deployment):
+    specs = elbow_graph(deployment=deployment)
+    (visualizer,) = [s for s in specs if 'display' in s.roles]
+    assert visualizer.roles == ('display',) and visualizer.name == 'elbow_visualizer'  # alone
+    assert set(visualizer.subscribes) == {'joint_states', 'controller_state'}
+    without = elbow_graph(deployment=deployment, visualize=False)
+    assert [s.name for s in without] == [s.name for s in specs if s is not visualizer]
+    assert {t for s in without for t in s.publishes} == set(TOPIC_TYPES) - {'elbow_markers'}
+    # the loop's process parameters never reach it (it declares no executor or QoS)
+    assert 'elbow_visualizer' not in executor_and_qos(deployment, 'events', 'reliable')
+
+
 def test_parameters_go_to_their_process_and_the_container_only_where_there_is_one():
     specs = elbow_graph(profile='sine', deployment='container',
                         parameters={'controller_node': {'kp': 2.5}, CONTAINER: {'executor': 'single_threaded'},
                                     'plant_sim_node': {'random_seed': 3}})
-    container, plant = specs
+    container, plant, _ = specs
     assert container.parameters == {'reference_node': {'profile': 'sine'}, 'controller_node': {'kp': 2.5},
                                     CONTAINER: {'executor': 'single_threaded'}}
     assert plant.parameters == {'plant_sim_node': {'random_seed': 3}}
@@ -217,7 +234,7 @@ _STUBS = {
                 self.kwargs = kwargs
         ''',
 }
-DEFAULTS = {'use_sim': 'true', 'deployment': 'processes', 'profile': 'trapezoid',
+DEFAULTS = {'use_sim': 'true', 'visualize': 'true', 'deployment': 'processes', 'profile': 'trapezoid',
             'reference_start': 'on_subscriber', 'csv_file': '',
             'namespace': '', 'params_file': '', 'realtime': 'false', 'run_time': '0'}
 
@@ -268,7 +285,7 @@ def test_launch_arguments_and_their_choices(launch_file):
     assert declared['deployment'].choices == list(DEPLOYMENTS)
     assert declared['profile'].choices == list(PROFILES)
     assert declared['reference_start'].choices == list(REFERENCE_STARTS)
-    for flag in ('use_sim', 'realtime'):
+    for flag in ('use_sim', 'visualize', 'realtime'):
         assert declared[flag].choices == ['true', 'false']
     for free in ('csv_file', 'namespace', 'params_file', 'run_time'):
         assert declared[free].choices is None
@@ -309,7 +326,7 @@ def assert_nodes_match(nodes, specs):
         assert node.kwargs['output'] == 'screen'
 
 
-def test_default_launch_is_the_four_processes(launch_file):
+def test_default_launch_is_one_process_per_node(launch_file):
     nodes, others = actions_for(launch_file)
     assert_nodes_match(nodes, elbow_graph())
     assert all(n.parameters == [] and n.namespace is None for n in nodes)  # nothing to override
@@ -341,7 +358,12 @@ def test_arguments_reach_the_processes_through_one_overrides_file(launch_file, t
 
 def test_use_sim_false_leaves_the_plant_out(launch_file):
     nodes, _ = actions_for(launch_file, use_sim='false')
-    assert [n.name for n in nodes] == ['reference_node', 'fk_node', 'controller_node']
+    assert [n.name for n in nodes] == ['reference_node', 'fk_node', 'controller_node', 'elbow_visualizer']
+
+
+def test_visualize_false_leaves_the_visualizer_out(launch_file):
+    nodes, _ = actions_for(launch_file, visualize='false')
+    assert [n.name for n in nodes] == list(LOOP_NODE_NAMES)
 
 
 @pytest.mark.parametrize('run_time', ['-1', 'soon', 'nan'])

@@ -24,10 +24,8 @@ from elbow_common.qos import STATE_DEPTH, stream_qos
 from elbow_common.stamps import split_ns
 from elbow_description.scene import CUBE, CYLINDER, Part
 from elbow_description.view import ArmView, cdr_stamp
-from elbow_fk.joint_state import JOINT_STATES_TOPIC
 from elbow_fk.kinematics import Geometry
 
-MARKERS_TOPIC = 'elbow_markers'
 _MARKER_TYPES = {CUBE: Marker.CUBE, CYLINDER: Marker.CYLINDER}
 
 
@@ -62,11 +60,11 @@ class ElbowVisualizer(ElbowNode):
         self._set_lifetime(p['marker_lifetime_s'])
         p.on_change(self._parameter_changed)
 
-        self._pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, STATE_DEPTH)
+        self._pub = self.create_publisher(MarkerArray, Topics.MARKERS, STATE_DEPTH)
         # best effort, keep last 1: matches reliable and best-effort publishers alike, and a
         # display only needs the newest sample
         newest = stream_qos('best_effort')
-        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_state, newest,
+        self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_state, newest,
                                  raw=True)
         self.create_subscription(ControllerState, Topics.CONTROLLER_STATE, self._on_state, newest)
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
@@ -74,7 +72,7 @@ class ElbowVisualizer(ElbowNode):
             markers_published=lambda: self.published,
             duty_known=lambda: self.view.duty is not None,
             parameter_changes=lambda: p.changes, last_parameter_change=lambda: p.last_change)
-        self.diagnostics.set(OK, f'waiting for {JOINT_STATES_TOPIC}')
+        self.diagnostics.set(OK, f'waiting for {Topics.JOINT_STATES}')
 
     def _parameter_changed(self, name, old, new):
         if name == 'marker_rate_hz':
@@ -117,7 +115,7 @@ class ElbowVisualizer(ElbowNode):
             _write(marker, part, sec, nanosec)
         self._pub.publish(self._array)
         self.published += 1
-        self.diagnostics.set(OK, f'drawing the arm on {MARKERS_TOPIC}')
+        self.diagnostics.set(OK, f'drawing the arm on {Topics.MARKERS}')
 
     @staticmethod
     def _marker(part: Part) -> Marker:

@@ -12,9 +12,9 @@ from elbow_common.names import BASE_FRAME
 from elbow_common.stamps import split_ns
 from elbow_common.testing import InProcess
 from elbow_description.scene import PART_NAMES, duty_colour
-from elbow_description.visualizer_node import MARKERS_TOPIC, ElbowVisualizer
+from elbow_description.visualizer_node import ElbowVisualizer
 from elbow_fk import kinematics
-from elbow_fk.joint_state import JOINT_STATES_TOPIC, JointStateBuilder
+from elbow_fk.joint_state import JointStateBuilder
 
 GEOMETRY = kinematics.Geometry.from_yaml()
 
@@ -25,13 +25,13 @@ class Bench:
         self.node = ros.add(ElbowVisualizer(context=ros.context))
         self.probe = ros.probe()
         self.arrays = []
-        self.probe.create_subscription(MarkerArray, MARKERS_TOPIC, self.arrays.append, 10)
-        self.joint_states = self.probe.create_publisher(JointState, JOINT_STATES_TOPIC, 10)
+        self.probe.create_subscription(MarkerArray, Topics.MARKERS, self.arrays.append, 10)
+        self.joint_states = self.probe.create_publisher(JointState, Topics.JOINT_STATES, 10)
         self.states = self.probe.create_publisher(ControllerState, Topics.CONTROLLER_STATE, 10)
         self.builder = JointStateBuilder(GEOMETRY)
         ros.spin_until(lambda: self.joint_states.get_subscription_count()
                        and self.states.get_subscription_count()
-                       and self.node.count_subscribers(MARKERS_TOPIC), 'discovery')
+                       and self.node.count_subscribers(Topics.MARKERS), 'discovery')
 
     def send_duty(self, sec, nanosec, f1, f2):
         state = ControllerState(mode=ControllerState.MODE_RUNNING)

@@ -36,9 +36,6 @@ from dataclasses import dataclass
 from elbow_common.names import BASE_FRAME, JOINT_NAMES
 from elbow_fk.kinematics import Geometry
 
-#: the topic every ROS tool reads joint positions from (robot_state_publisher, RViz, Foxglove)
-JOINT_STATES_TOPIC = 'joint_states'
-
 #: prismatic: position = elongation l_i [m] (0 at the rest length, the paper's l_i)
 PISTON_JOINTS = ('piston1_elongation_joint', 'piston2_elongation_joint')
 #: per piston, the universal joint at B_i: (about the mount frame's x, then about the new y) [rad]

@@ -247,7 +247,7 @@ def run_graph_config(obs: LoopWatch, deployment: str, executor: str, reliability
     for item in args.set + variant_params:
         key, _, value = item.partition('=')
         node, _, param = key.partition('.')
-        for name in graph_mod.NODE_NAMES if node == '*' else (node,):
+        for name in graph_mod.LOOP_NODE_NAMES if node == '*' else (node,):
             extra.setdefault(name, {})[param] = parse_parameter_value(value)
     specs = graph_mod.elbow_graph(parameters=extra, realtime=is_realtime(variant), deployment=deployment)
 

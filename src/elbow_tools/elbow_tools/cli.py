@@ -1,7 +1,7 @@
 """``elbow``: the command-line tools of the pip-installed stack (no ros2cli here).
 
     elbow run <package> <executable> [args...]
-    elbow launch [--no-sim] [--realtime] [--profile NAME] [--run-time S] [--set node.param=value ...]
+    elbow launch [--no-sim] [--no-visualize] [--realtime] [--profile NAME] [--run-time S] [--set node.param=value ...]
                  [--keep-going] [--extra NAME='command ...'] [--no-color]
     elbow topic list [--wait S]
     elbow topic echo <topic> [--once] [--count N] [--timeout S] [--type pkg/msg/Type]
@@ -68,15 +68,17 @@ def _parser() -> argparse.ArgumentParser:
                         'elbow.launch.py)')
     la.add_argument('--no-sim', action='store_true',
                     help='leave plant_sim_node out (a hardware driver takes its place)')
-    la.add_argument('--deployment', choices=('processes', 'container', 'single_process'),
+    la.add_argument('--no-visualize', action='store_true',
+                    help='leave elbow_visualizer out (no elbow_markers for RViz / Foxglove)')
+    la.add_argument('--deployment',  # checked by elbow_graph (importing it here slows every command)
                     default='processes', help='processes: one per node; container: reference, fk '
                     'and controller in one process, the plant in its own; single_process: all four')
     la.add_argument('--realtime', action='store_true',
                     help="add the deployment's real-time file to every process (SCHED_FIFO, pinned "
                          'CPUs; needs root or CAP_SYS_NICE), as realtime:=true of the launch file')
     la.add_argument('--profile', default='trapezoid',
-                    choices=('trapezoid', 'step', 'sine', 'csv', 'constant'),
-                    help='reference profile (default: trapezoid)')
+                    help='reference profile: trapezoid (default), step, sine, csv, constant '
+                         '(checked by elbow_graph)')
     la.add_argument('--csv-file', default='', metavar='PATH', help='waypoint file for --profile csv')
     la.add_argument('--namespace', default='', help='ROS namespace of the whole graph')
     la.add_argument('--params-file', default='', metavar='PATH',
@@ -211,7 +213,8 @@ def _launch(args) -> int:
         extra_params = parse_set_options(args.set)
         if args.csv_file:
             extra_params.setdefault('reference_node', {})['csv_file'] = os.path.abspath(args.csv_file)
-        specs = elbow_graph(use_sim=not args.no_sim, profile=args.profile,
+        specs = elbow_graph(use_sim=not args.no_sim, visualize=not args.no_visualize,
+                            profile=args.profile,
                             parameters=extra_params, realtime=args.realtime,
                             deployment=args.deployment, namespace=args.namespace,
                             params_files=(os.path.abspath(args.params_file),) if args.params_file else ())

@@ -59,6 +59,8 @@ def parse_args(argv=None):
     ap.add_argument('--deployment', choices=graph_mod.DEPLOYMENTS, default='processes',
                     help='processes: one per node; container: reference, fk and controller in one '
                          'process, the plant in its own; single_process: all four in one')
+    ap.add_argument('--no-visualize', action='store_true',
+                    help='leave elbow_visualizer out (no elbow_markers in the recording)')
     ap.add_argument('--realtime', action='store_true',
                     help='add config/realtime.yaml to every node (SCHED_FIFO, pinned CPUs; needs root)')
     ap.add_argument('--no-record', action='store_true', help='skip the MCAP recording')
@@ -108,7 +110,7 @@ def run(args) -> dict:
     extra = overrides(args)
     extra.setdefault('reference_node', {})['start'] = 'on_request'
     specs = graph_mod.elbow_graph(profile=args.profile, parameters=extra, realtime=args.realtime,
-                                  deployment=args.deployment)
+                                  deployment=args.deployment, visualize=not args.no_visualize)
     profile = make_profile(args.profile, overlay(references.reference_params(),
                                                  {**extra['reference_node'], 'profile': args.profile}))
     run_time = args.run_time or (profile.duration + 2.0 if math.isfinite(profile.duration) else 10.0)
