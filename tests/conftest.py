@@ -3,6 +3,10 @@ is a timing threshold (elbow_common.pytest_plugin). DDS isolation comes with the
 
 import pytest
 
+# launch_testing files (``launch_test tests/launch/<file>`` with the real ROS 2 tools, where
+# launch and launch_ros exist): pytest does not collect them
+collect_ignore_glob = ['launch/*.launch.py']
+
 
 def pytest_collection_modifyitems(config, items):
     for item in items:

@@ -17,6 +17,14 @@
   <test_depend>elbow_eval</test_depend>
   <test_depend>elbow_tools</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>ament_index_python</test_depend>
+  <test_depend>builtin_interfaces</test_depend>
+  <test_depend>diagnostic_msgs</test_depend>
+  <test_depend>launch_testing</test_depend>
+  <test_depend>python3-numpy</test_depend>
+  <test_depend>rclpy</test_depend>
+  <test_depend>std_srvs</test_depend>
+  <test_depend>launch</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

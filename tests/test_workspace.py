@@ -1,6 +1,9 @@
-"""The workspace builds, installs the ROS layout, and carries elbow_msgs over Fast DDS."""
+"""The workspace builds and installs the ROS layout, and every package declares what it uses.
+(elbow_msgs over Fast DDS between processes: elbow_tools/test/test_messages.py.)"""
 
-import json
+import ast
+import re
+import xml.etree.ElementTree as ET
 import os
 import subprocess
 import sys
@@ -20,9 +23,11 @@ EXECUTABLES = {
     'elbow_bringup': ['elbow_container'],
     'elbow_tools': ['elbow', 'elbow_conformance'],
     'elbow_eval': ['offline_loop'],
+    'elbow_description': ['elbow_visualizer', 'elbow_urdf'],
 }
 PACKAGES = ['elbow_msgs', 'elbow_common', 'elbow_fk', 'elbow_fk_training', 'elbow_control',
-            'elbow_driver', 'elbow_plant_sim', 'elbow_bringup', 'elbow_eval', 'elbow_tools']
+            'elbow_driver', 'elbow_plant_sim', 'elbow_description', 'elbow_bringup', 'elbow_eval',
+            'elbow_tools', 'elbow_integration_tests']
 
 
 def test_setup_is_a_no_op_when_nothing_changed():
@@ -36,7 +41,7 @@ def test_package_installs_the_ros_layout(package):
     share = INSTALL / package / 'share'
     assert (share / 'ament_index' / 'resource_index' / 'packages' / package).is_file()
     assert (share / package / 'package.xml').is_file()
-    for exe in EXECUTABLES.get(package, []):
+    for exe in EXECUTABLES.get(package, []):  # what `ros2 run <package> <exe>` finds
         path = INSTALL / package / 'lib' / package / exe
         assert path.is_file() and os.access(path, os.X_OK), path
 
@@ -57,20 +62,76 @@ def test_interfaces_carry_units_in_their_comments():
         assert any(unit in text for unit in ('[m]', '[rad]', '[-1, 1]')), name
 
 
-@pytest.mark.parametrize('type_name', ['PistonLengths', 'ElbowAngles', 'DutyCycles', 'ControllerState'])
-def test_message_round_trips_between_two_processes(type_name):
-    script = str(FIXTURES / 'roundtrip.py')
-    sub = subprocess.Popen([sys.executable, script, 'sub', type_name], stdout=subprocess.PIPE, text=True)
-    pub = subprocess.Popen([sys.executable, script, 'pub', type_name], stdout=subprocess.PIPE, text=True)
-    try:
-        sent = json.loads(pub.stdout.readline())
-        received_line = sub.stdout.readline()
-        assert sub.wait(timeout=40) == 0, received_line
-        assert pub.wait(timeout=40) == 0
-    finally:
-        for proc in (pub, sub):
-            if proc.poll() is None:
-                proc.kill()
-    received = json.loads(received_line)
-    assert received == sent
-    assert received['header']['frame_id'] and received['header']['stamp']['sec'] != 0
+# --------------------------------------------------------------------------------------
+# package.xml declares every module a package imports, under a key rosdep resolves
+# --------------------------------------------------------------------------------------
+
+#: rosdep keys of third-party Python modules (rosdistro rosdep/python.yaml)
+ROSDEP_KEYS = {'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'scipy': 'python3-scipy',
+               'matplotlib': 'python3-matplotlib', 'hypothesis': 'python3-hypothesis',
+               'pytest': 'python3-pytest', 'sympy': 'python3-sympy', 'torch': 'python3-torch',
+               'onnxruntime': 'python3-onnxruntime-pip', 'psutil': 'python3-psutil'}
+#: modules with no rosdep key: requirements.txt pins them, package.xml says so in a comment
+NO_ROSDEP_KEY = {'onnx', 'mcap'}
+#: ROS Python packages whose module name is not their package name
+ROS_MODULES = {'launch_testing_ros': 'launch_testing_ros'}
+BUILD_ONLY = {'setuptools', '__future__'}
+
+
+def _package_dirs():
+    for xml in sorted([*ROOT.glob('src/*/package.xml'), ROOT / 'tests' / 'package.xml']):
+        yield ET.parse(xml).getroot().findtext('name'), xml.parent
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split('.')[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split('.')[0])
+    return names
+
+
+def _key(module: str) -> str | None:
+    if module in ROSDEP_KEYS:
+        return ROSDEP_KEYS[module]
+    if module in NO_ROSDEP_KEY:
+        return None
+    return ROS_MODULES.get(module, module)  # a ROS package: its module is its name
+
+
+@pytest.mark.parametrize('package, where', list(_package_dirs()))
+def test_package_xml_declares_every_import(package, where):
+    root = ET.parse(where / 'package.xml').getroot()
+    runtime = {e.text for e in root if e.tag in ('depend', 'exec_depend')}
+    testing = runtime | {e.text for e in root if e.tag == 'test_depend'}
+    local = {p.stem for p in where.rglob('*.py')} | {p.parent.name for p in where.rglob('__init__.py')}
+    missing = []
+    for path in sorted(where.rglob('*.py')):
+        if '__pycache__' in path.parts or path.name == 'setup.py':
+            continue
+        is_test = 'test' in path.relative_to(where).parts[0] or package == 'elbow_integration_tests'
+        for module in sorted(_imports(path)):
+            if module in sys.stdlib_module_names or module in BUILD_ONLY or module == package:
+                continue
+            if module in local and not module.startswith('elbow'):
+                continue  # a helper next to the tests
+            key = _key(module)
+            if key is None:
+                assert module in (ROOT / 'requirements.txt').read_text(), module
+                continue
+            if key not in (testing if is_test else runtime):
+                missing.append(f'{path.relative_to(ROOT)} imports {module}: '
+                               f'<{"test_depend" if is_test else "exec_depend"}>{key}</...>')
+    assert not missing, '\n'.join(missing)
+
+
+def test_the_declared_keys_are_ones_rosdep_knows():
+    # the third-party keys in use, each checked by hand against rosdistro's python.yaml
+    # (python3-pytorch-pip is end-of-life there; onnx and mcap have no key at all)
+    for package, where in _package_dirs():
+        keys = {e.text for e in ET.parse(where / 'package.xml').getroot() if e.tag.endswith('depend')}
+        third_party = {k for k in keys if re.match(r'python3-', k)}
+        assert third_party <= set(ROSDEP_KEYS.values()), (package, third_party - set(ROSDEP_KEYS.values()))

@@ -15,8 +15,10 @@
   <exec_depend>elbow_fk</exec_depend>
   <exec_depend>elbow_plant_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>rcl_interfaces</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -13,12 +13,14 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-onnxruntime-pip</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-scipy</test_depend>
   <test_depend>python3-sympy</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <test_depend>python3-onnx-pip</test_depend>
+  <!-- onnx has no rosdep key (rosdistro rosdep/python.yaml, Dec 2026): it comes from
+       requirements.txt, pinned; a key here would make `rosdep install` fail -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -11,7 +11,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-torch</exec_depend>
-  <exec_depend>python3-onnx-pip</exec_depend>
+  <!-- onnx has no rosdep key (rosdistro rosdep/python.yaml, Dec 2026): it comes from
+       requirements.txt, pinned; a key here would make `rosdep install` fail -->
   <exec_depend>python3-onnxruntime-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

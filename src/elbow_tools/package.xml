@@ -17,7 +17,13 @@
   <exec_depend>elbow_bringup</exec_depend>
   <exec_depend>elbow_eval</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>elbow_control</exec_depend>
+  <exec_depend>elbow_driver</exec_depend>
+  <exec_depend>elbow_fk</exec_depend>
+  <exec_depend>elbow_plant_sim</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <!-- mcap has no rosdep key (rosdistro rosdep/python.yaml, Dec 2026): it comes from
+       requirements.txt, pinned; a key here would make `rosdep install` fail -->
 
   <test_depend>python3-pytest</test_depend>
   <!-- the graph tests start the real nodes; the fixtures use these -->
@@ -25,6 +31,7 @@
   <test_depend>elbow_control</test_depend>
   <test_depend>elbow_fk</test_depend>
   <test_depend>std_msgs</test_depend>
+  <test_depend>python3-yaml</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
