@@ -2,17 +2,18 @@
 tracks the paper's trapezoids. Its twin through the project's own launcher is the main job's
 test (tests/test_system.py); both judge the run with elbow_eval.checks.
 
-    launch_test src/elbow_bringup/test/test_elbow_graph.launch.py [deployment:=container]
+    launch_test tests/launch/test_elbow_graph.launch.py [deployment:=container]
 
 The reference is held at its t = 0 pose (reference_start:=on_request) until the controller
-tracks and the arm has settled there; then /reference_node/start starts the profile, and the
+tracks and the arm has settled there (half a second of controller_state within 0.5 deg on
+both joints: judged on the messages, never a fixed sleep); then /reference_node/start starts the profile, and the
 test asserts on the whole of it: tracking, duty cycles, stroke. After shutdown every process
 must have exited cleanly. The test picks its own ROS domain, localhost discovery and the
 nodes' Fast DDS profile for itself and its children, so it needs nothing exported.
 """
 
+import math
 import os
-import time
 import unittest
 
 from elbow_common.testing import isolate_dds
@@ -36,8 +37,9 @@ from elbow_eval.metrics import tracking_metrics  # noqa: E402
 from elbow_tools.observer import Observer  # noqa: E402
 
 PROFILE_S = 10.0  # the shipped trapezoid: 1 s rest, 1.5 s ramps, 3 s plateau, 3 s rest
-SETTLE_S = 1.5  # at the t = 0 pose before the profile starts (the arm came from its rest pose)
 RUNNING = ControllerState.MODE_RUNNING
+SETTLED_WITHIN_RAD = math.radians(0.5)
+SETTLED_FOR_S = 0.5
 
 
 @pytest.mark.launch_test
@@ -60,15 +62,27 @@ def stamp_s(header) -> float:
     return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
+def settled(states: list) -> bool:
+    """The last SETTLED_FOR_S of controller_state (at 100 Hz) is RUNNING and within
+    SETTLED_WITHIN_RAD of the reference on both joints."""
+    recent = states[-200:]
+    if not recent or recent[-1].mode != RUNNING:
+        return False
+    end = stamp_s(recent[-1].header)
+    window = [s for s in recent if stamp_s(s.header) >= end - SETTLED_FOR_S]
+    return len(window) >= 0.8 * SETTLED_FOR_S * 100 and all(
+        s.mode == RUNNING and abs(s.reference_theta - s.measured_theta) < SETTLED_WITHIN_RAD
+        and abs(s.reference_phi - s.measured_phi) < SETTLED_WITHIN_RAD for s in window)
+
+
 class TestClosedLoop(unittest.TestCase):
 
     def test_tracks_the_trapezoids(self):
         with Observer('elbow_launch_test', rosout=False) as obs:
             states = []
             obs.node.create_subscription(ControllerState, 'controller_state', states.append, 1000)
-            obs.wait_until(lambda: any(s.mode == RUNNING for s in list(states)), 60.0,
-                           'the controller tracking')
-            time.sleep(SETTLE_S)  # physics: the arm reaches the profile's t = 0 pose
+            obs.wait_until(lambda: settled(list(states)), 90.0,
+                           "the arm settled at the profile's t = 0 pose")
             t_start = parse_start_message(obs.call_trigger('/reference_node/start').message)
             obs.wait_until(lambda: states and stamp_s(states[-1].header) >= t_start + PROFILE_S + 1.0,
                            60.0 + PROFILE_S, 'the whole profile')
