@@ -26,7 +26,7 @@ from elbow_common.parameter_files import format_parameter_value
 from elbow_tools.launcher import LaunchedGraph, describe_returncode, find_executable, run_graph
 from process_helpers import ELBOW, FAKE_NODE, kill_leftovers, pids_gone
 
-GRAPH_NAMES = ('reference_node', 'fk_node', 'controller_node', 'plant_sim_node')
+GRAPH_NAMES = graph_mod.NODE_NAMES  # every process of the default graph
 
 
 @pytest.fixture
@@ -220,7 +220,7 @@ def test_elbow_launch_ctrl_c_stops_everything(fake_prefix, launcher_graph):
     for name in GRAPH_NAMES:
         g.wait_for_log('launcher', rf'^\[{name}\] {name}: ready$', timeout=60)
     pids = child_pids(g.logs('launcher'))
-    assert len(pids) == 4
+    assert len(pids) == len(GRAPH_NAMES)
     g.kill('launcher', signal.SIGINT)
     assert g.wait_exit('launcher', 120) == 0, g.logs('launcher')
     logs = g.logs('launcher')
@@ -252,7 +252,7 @@ def test_elbow_launch_run_time_no_sim_profile_and_set(fake_prefix, launcher_grap
                                          '--set', 'controller_node.kp=2.5'], env=fake_prefix)
     assert g.wait_exit('launcher', 120) == 0, g.logs('launcher')
     got = started(g.logs('launcher'))
-    assert set(got) == {'reference_node', 'fk_node', 'controller_node'}  # no plant
+    assert set(got) == {'reference_node', 'fk_node', 'controller_node', 'elbow_visualizer'}  # no plant
     assert got['reference_node']['params'] == {'profile': 'step'}
     assert got['controller_node']['params'] == {'kp': 2.5}
     assert len({tuple(v['files']) for v in got.values()}) == 1  # one overrides file for all
@@ -267,15 +267,16 @@ def test_elbow_launch_container_deployment(fake_prefix, launcher_graph):
     g.start_process('launcher', ELBOW + ['launch', '--deployment', 'container', '--realtime',
                                          '--set', 'elbow_container.executor=single_threaded',
                                          '--set', 'fk_node.refinement_steps=2'], env=fake_prefix)
-    for name in (graph_mod.CONTAINER, 'plant_sim_node'):
+    for name in (graph_mod.CONTAINER, 'plant_sim_node', 'elbow_visualizer'):
         g.wait_for_log('launcher', rf'^\[{name}\] {name}: ready$', timeout=60)
         g.wait_for_log('launcher', rf'^\[{name}\] {name}: started ', timeout=60)
     got = started(g.logs('launcher'))
-    assert set(got) == {graph_mod.CONTAINER, 'plant_sim_node'}
+    assert set(got) == {graph_mod.CONTAINER, 'plant_sim_node', 'elbow_visualizer'}
     container = got[graph_mod.CONTAINER]
     assert container['nodes'] == ['reference_node', 'fk_node', 'controller_node']
     realtime, overrides = container['files']
-    assert realtime.endswith('realtime_container.yaml') and got['plant_sim_node']['files'] == [realtime, overrides]
+    assert realtime.endswith('realtime_container.yaml')
+    assert got['plant_sim_node']['files'] == got['elbow_visualizer']['files'] == [realtime, overrides]
     assert container['params'] == {**yaml.safe_load(Path(realtime).read_text())['/**/elbow_container']['ros__parameters'],
                                    'executor': 'single_threaded'}
     assert yaml.safe_load(Path(overrides).read_text())['/**/fk_node'] == {'ros__parameters': {'refinement_steps': 2}}
