@@ -256,6 +256,14 @@ def test_a_second_measurement_publisher_closes_the_valves_then_clears_by_itself(
         bench.ros.spin_until(lambda: len(publishers_on(bench.node, Topics.MEASURED_ANGLES)) == 1,
                              what='the rogue gone')
         bench.clock.advance(1.1)  # > SENSOR_CONFLICT_CLEAR_S since the rogue was heard
+        conflict = bench.node.supervisor.measurements.conflict
+        # where samples name no publisher (rclpy 7.1.6, Jazzy) only the graph tells when the
+        # rogue left: the release counts from the first refresh that saw one publisher left
+        bench.ros.spin_until(lambda: bench.node.supervisor.mode == WAITING
+                             or conflict.alone_since is not None, what='a refresh after the rogue left')
+        if bench.node.supervisor.mode != WAITING:
+            assert bench.node.supervisor.mode == FAULT  # alone for less than 1 s: still latched
+            bench.clock.advance(1.1)
         bench.ros.spin_until(lambda: bench.node.supervisor.mode == WAITING,
                              what='the conflict released at a diagnostics refresh')
         bench.reference(*POSE)
