@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS participant profile of every elbow node (node_tools.run sets
+  Fast DDS participant profile of every elbow node (elbow_common.dds.use_dds_profile sets
   FASTDDS_DEFAULT_PROFILES_FILE to this file unless the environment already names one).
   Two changes from Fast DDS's defaults, both about how the graph fails (measured in
   tests/test_faults.py and docs/safety.md, "Faults"):
