@@ -268,10 +268,14 @@ class Harness:
         return stamps[keep], l1[keep], l2[keep]
 
     def position(self, t0: float = -math.inf, t1: float = math.inf, n: int = 10):
-        """Mean (l1, l2) of the last ``n`` samples stamped in [t0, t1] among the last
-        2000 received (None if fewer)."""
+        """Mean (l1, l2) of the last ``n`` samples stamped in [t0, t1] (None if fewer). Only
+        samples that arrived within 1 s of the interval are looked at (as ``window``); with
+        no t0, the 2000 that arrived last before t1 + 1 s."""
         count = self.count()
-        stamps, l1, l2 = self._arrays(max(0, count - 2000), count)
+        end = bisect.bisect_right(self.arrivals, t1 + 1.0, 0, count) if math.isfinite(t1) else count
+        first = (bisect.bisect_left(self.arrivals, t0 - 1.0, 0, end) if math.isfinite(t0)
+                 else max(0, end - 2000))
+        stamps, l1, l2 = self._arrays(first, end)
         keep = np.nonzero((stamps >= t0) & (stamps <= t1))[0][-n:]
         if len(keep) < n:
             return None
@@ -413,6 +417,7 @@ class Suite:
         self.declared: dict[str, float] = {}
         self.selected = set(args.only) if args.only else set(CLAUSE_IDS)
         self.started = time.time()
+        self.last_move_s = 0.0  # how long move() last streamed its command [s]
 
     # ---- bookkeeping -----------------------------------------------------------------
     def wanted(self, *clauses: str) -> bool:
@@ -481,6 +486,7 @@ class Suite:
             d = self.travel(t0, base)
             return bool(d.min() >= target_m or d.max() >= self.a.travel_cap_m)
         t_last, _ = self.h.stream(f, f, until=far_enough, limit_s=limit_s, publishers=publishers)
+        self.last_move_s = t_last - t0  # for the failure message: how long it was commanded
         t_end = self.h.hold()
         self.h.wait_samples_until(t_end + 0.1)
         after = self.h.position(t_end + 0.01)
@@ -630,7 +636,8 @@ class Suite:
                     f'f=-{d:g}: dl1 {mm(retract[0])}, dl2 {mm(retract[1])}; '
                     f'f=+{d:g}: dl1 {mm(extend[0])}, dl2 {mm(extend[1])} (each > {need * 1e3:g} mm '
                     'the commanded way)' + ('' if saw_ok else '; no level OK on /diagnostics while '
-                                            'following'),
+                                            'following')
+                    + ('' if ok else f'; the last move was commanded for {self.last_move_s:.2f} s'),
                     negative_m=retract, positive_m=extend, level_ok_seen=saw_ok)
         self.settle()
 
