@@ -49,8 +49,10 @@ def test_a_namespace_moves_the_whole_graph(elbow_launch, observer):
     observer.wait_until(lambda: any(s.mode == ControllerState.MODE_RUNNING for s in list(states)),
                         90.0, f'the loop closing under {NAMESPACE}',
                         abort=lambda: proc.poll() is not None and f'elbow launch exited {proc.returncode}')
-    nodes = set(observer.node.get_node_names_and_namespaces())
-    assert {(n, NAMESPACE) for n in LOOP_NODE_NAMES} <= nodes
+    moved = {(n, NAMESPACE) for n in LOOP_NODE_NAMES}
+    # node names come over DDS after the topics: wait for them on the graph, bounded
+    nodes = observer.wait_until(lambda: (lambda seen: seen if moved <= seen else None)(
+        set(observer.node.get_node_names_and_namespaces())), 30.0, f'every node under {NAMESPACE}')
     assert not {(n, '/') for n in LOOP_NODE_NAMES} & nodes
     topics = dict(observer.node.get_topic_names_and_types())
     assert not {f'/{t}' for t in TOPIC_TYPES} & set(topics)  # nothing of the graph at the root

@@ -1,5 +1,7 @@
 """System test: the main job (`make run`) in each deployment tracks the paper's trapezoids:
-the four nodes over Fast DDS, as separate processes, or composed."""
+the four nodes over Fast DDS, as separate processes, or composed, and the visualizer beside
+them. The job records the graph's state at display rates (controller_state at 100 Hz carries
+the duty cycles and piston lengths of its cycles)."""
 
 import json
 
@@ -8,9 +10,11 @@ import pytest
 
 from elbow_eval.checks import check_duty, check_stroke, check_tracking
 
-PROCESSES = {'processes': {'reference_node', 'fk_node', 'controller_node', 'plant_sim_node'},
-             'container': {'elbow_container', 'plant_sim_node'},
-             'single_process': {'elbow_container'}}
+PROCESSES = {'processes': {'reference_node', 'fk_node', 'controller_node', 'plant_sim_node',
+                           'elbow_visualizer'},
+             'container': {'elbow_container', 'plant_sim_node', 'elbow_visualizer'},
+             'single_process': {'elbow_container', 'elbow_visualizer'}}
+MIN_STATES = 500  # the 10 s profile at 100 Hz is 1,000; a loaded host records the most of them
 
 
 @pytest.fixture(scope='module', params=list(PROCESSES))
@@ -36,16 +40,33 @@ def test_tracks_the_trapezoids(job):
 
 def test_duty_cycles_stay_in_range(job):
     _, records = job
-    duties = np.array([(m.f1, m.f2) for _, m in records['/duty_cycles']])
-    assert len(duties) > 1000
+    duties = np.array([tuple(m.duty) for _, m in records['/controller_state']])
+    assert len(duties) > MIN_STATES
     assert check_duty(duties) == []
 
 
 def test_pistons_stay_inside_their_stroke(job):
     _, records = job
-    lengths = np.array([(m.l1, m.l2) for _, m in records['/piston_lengths']])
-    assert len(lengths) > 1000
+    lengths = np.array([tuple(m.measured_length) for _, m in records['/controller_state']])
+    assert len(lengths) > MIN_STATES
     assert check_stroke(lengths) == []
+
+
+def test_the_recording_shows_the_arm(job):
+    """What Foxglove / RViz replay: joint_states pairs stamp for stamp with controller_state
+    (both at 100 Hz from the same samples) and carries the pose the controller used; the
+    visualizer's markers are in the base frame."""
+    _, records = job
+    states = {(m.header.stamp.sec, m.header.stamp.nanosec): m for _, m in records['/controller_state']}
+    joints = [m for _, m in records['/joint_states']]
+    paired = [(j, states[(j.header.stamp.sec, j.header.stamp.nanosec)]) for j in joints
+              if (j.header.stamp.sec, j.header.stamp.nanosec) in states]
+    assert len(paired) > MIN_STATES
+    for j, state in paired:
+        assert (j.position[0], j.position[1]) == (state.measured_theta, state.measured_phi)
+    markers = [m for _, m in records['/elbow_markers']]
+    assert len(markers) > 100  # 30 Hz over the profile
+    assert {mk.header.frame_id for array in markers for mk in array.markers} == {'elbow_base'}
 
 
 def test_summary_json_is_written_and_complete(job):

@@ -58,9 +58,11 @@ class TestNamespace(unittest.TestCase):
                                          states.append, 100)
             obs.wait_until(lambda: any(s.mode == ControllerState.MODE_RUNNING for s in list(states)),
                            90.0, f'the loop closing under {NAMESPACE}')
-            nodes = set(obs.node.get_node_names_and_namespaces())
+            moved = {(n, NAMESPACE) for n in LOOP_NODE_NAMES}
+            # node names come over DDS after the topics: wait for them on the graph, bounded
+            nodes = obs.wait_until(lambda: (lambda seen: seen if moved <= seen else None)(
+                set(obs.node.get_node_names_and_namespaces())), 30.0, f'every node under {NAMESPACE}')
             for name in LOOP_NODE_NAMES:
-                self.assertIn((name, NAMESPACE), nodes)
                 self.assertNotIn((name, '/'), nodes)
             topics = dict(obs.node.get_topic_names_and_types())
             for topic in TOPIC_TYPES:
