@@ -55,7 +55,8 @@ def test_a_namespace_moves_the_whole_graph(elbow_launch, observer):
         set(observer.node.get_node_names_and_namespaces())), 30.0, f'every node under {NAMESPACE}')
     assert not {(n, '/') for n in LOOP_NODE_NAMES} & nodes
     topics = dict(observer.node.get_topic_names_and_types())
-    assert not {f'/{t}' for t in TOPIC_TYPES} & set(topics)  # nothing of the graph at the root
+    # nothing of the graph publishes at the root (this session's observer may subscribe there)
+    assert [t for t in TOPIC_TYPES if observer.node.count_publishers(f'/{t}')] == []
     for topic in (Topics.PISTON_LENGTHS, Topics.MEASURED_ANGLES, Topics.REFERENCE_ANGLES,
                   Topics.DUTY_CYCLES, Topics.CONTROLLER_STATE):
         assert topics.get(f'{NAMESPACE}/{topic}') == [TOPIC_TYPES[topic]], topic

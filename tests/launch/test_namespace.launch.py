@@ -65,8 +65,8 @@ class TestNamespace(unittest.TestCase):
             for name in LOOP_NODE_NAMES:
                 self.assertNotIn((name, '/'), nodes)
             topics = dict(obs.node.get_topic_names_and_types())
-            for topic in TOPIC_TYPES:
-                self.assertNotIn(f'/{topic}', topics)  # nothing of the graph at the root
+            # nothing of the graph publishes at the root
+            self.assertEqual([t for t in TOPIC_TYPES if obs.node.count_publishers(f'/{t}')], [])
             for topic in (Topics.PISTON_LENGTHS, Topics.MEASURED_ANGLES, Topics.REFERENCE_ANGLES,
                           Topics.DUTY_CYCLES, Topics.CONTROLLER_STATE):
                 self.assertEqual(topics.get(f'{NAMESPACE}/{topic}'), [TOPIC_TYPES[topic]])

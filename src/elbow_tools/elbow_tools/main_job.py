@@ -253,7 +253,10 @@ def controller_arrays(records, t_start: float) -> dict[str, np.ndarray]:
     time since t = 0, reference, measured, duty, mode."""
     states = [m for _, m in records.get('/' + Topics.CONTROLLER_STATE, [])
               if _stamp(m.header) >= t_start]
-    running = [s for s in states if s.mode == ControllerState.MODE_RUNNING]
+    # in stamp order: the recording is in reception order, and a reliable sample the network
+    # lost arrives with its resend, after newer ones (its reception time is the resend's)
+    running = sorted((s for s in states if s.mode == ControllerState.MODE_RUNNING),
+                     key=lambda s: _stamp(s.header))
     if not running:
         raise RuntimeError('the controller never ran: no RUNNING controller_state recorded')
     t = np.array([_stamp(s.header) for s in running])
