@@ -77,6 +77,24 @@ class _WithSource:
                        info.get('publication_sequence_number') if info else None)
 
 
+class Presigned:
+    """A timer callback with its signature worked out once.
+
+    rclpy looks at a timer callback's signature at every call, to hand it a TimerInfo if it
+    asks for one (rclpy.executors._take_timer; Kilted's EventsExecutor the same from C++).
+    ``inspect.signature`` of a bound method costs about 60 us here: at 1 kHz, 6 % of a core
+    for nothing. With ``__signature__`` (no parameters) it is a lookup (about 7 us)."""
+
+    __signature__ = inspect.Signature()
+    __slots__ = ('callback',)
+
+    def __init__(self, callback):
+        self.callback = callback
+
+    def __call__(self):
+        self.callback()
+
+
 def subscribe_with_source(node: Node, msg_type, topic: str, callback, qos, *, raw: bool = False):
     """``node.create_subscription`` whose ``callback(message, gid, sequence)`` also gets the
     GID of the publisher that sent each sample (``sources.UNKNOWN`` where the middleware does

@@ -26,7 +26,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from elbow_common import realtime
-from elbow_common.dds import use_dds_profile
+from elbow_common.dds import Presigned, use_dds_profile
 from elbow_common.names import GRAPH_NODE_NAMES
 from elbow_common.params import ConfigError, Param
 from elbow_common.parameter_files import check_parameter_files, node_identity, unknown_sections
@@ -119,6 +119,10 @@ class ElbowNode(Node):
         super().__init__(name, **node_options)
         self.params = declare_parameters(self, params + (process_params() if standalone else []))
         self.clock = NodeClock(self)
+
+    def create_timer(self, timer_period_sec, callback, *args, **kwargs):
+        """rclpy's, with the callback's signature worked out once (``dds.Presigned``)."""
+        return super().create_timer(timer_period_sec, Presigned(callback), *args, **kwargs)
 
     def close(self) -> None:
         """Called once at shutdown while the context is still up (valves closed here)."""

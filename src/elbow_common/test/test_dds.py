@@ -46,3 +46,26 @@ def test_publishers_on_names_the_node():
         node = ros.probe('named_talker')
         node.create_publisher(PistonLengths, 'name_test', 10)
         assert publishers_on(node, 'name_test')[0].node == '/named_talker'
+
+
+@pytest.mark.parametrize('executor', ['events', 'single_threaded'])
+def test_an_elbow_nodes_timer_calls_its_callback_with_a_signature_worked_out_once(executor):
+    import inspect
+
+    from elbow_common.node_main import ElbowNode
+
+    class Ticker(ElbowNode):
+        def __init__(self, **options):
+            super().__init__('ticker', [], standalone=False, **options)
+            self.ticks = 0
+            self.timer = self.create_timer(0.001, self.tick)
+
+        def tick(self):
+            self.ticks += 1
+
+    with InProcess(executor=executor) as ros:
+        node = ros.add(Ticker(context=ros.context))
+        ros.spin_until(lambda: node.ticks >= 3, 'three ticks')
+        # what rclpy inspects at every call: no parameters, so no TimerInfo, and no work
+        assert inspect.signature(node.timer.callback).parameters == {}
+        assert node.timer.callback.callback == node.tick
