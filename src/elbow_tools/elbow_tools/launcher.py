@@ -4,6 +4,7 @@
     with LaunchedGraph() as graph:              # stop() on exit
         graph.start(elbow_graph(use_sim=True))
         graph.start_process('driver', ['my_driver', '--port', '/dev/ttyUSB0'])
+        graph.start(specs, prefix=['ip', 'netns', 'exec', 'arm'])  # each under a command
         graph.wait_for_log('controller_node', r'running', timeout=10)
         ...
         codes = graph.stop()                    # {name: returncode}
@@ -313,9 +314,14 @@ class LaunchedGraph:
         self._overrides_dir: str | None = None
 
     # ---- starting ------------------------------------------------------------------
-    def start(self, specs: Iterable[ProcessSpec]) -> 'LaunchedGraph':
+    def start(self, specs: Iterable[ProcessSpec], prefix: Sequence[str] = ()) -> 'LaunchedGraph':
         """Start every spec (``<exe> [nodes] --ros-args [-r __node:=<name>] --params-file ...``),
-        their parameter overrides in one generated file (removed at ``stop``)."""
+        their parameter overrides in one generated file (removed at ``stop``).
+
+        ``prefix``: a command each one runs under (launch_ros's ``prefix``), e.g.
+        ``['ip', 'netns', 'exec', 'arm']`` to start it in a network namespace. Signals go
+        to the process started, so a prefix should exec the command, as that one does
+        (one that forks would need ``start_process(..., group=True)``)."""
         specs = list(specs)
         text = overrides_yaml(specs)
         if text:
@@ -325,7 +331,7 @@ class LaunchedGraph:
             with open(path, 'w', encoding='utf-8') as f:
                 f.write(text)
             specs = with_overrides_file(specs, path)
-        commands = [(spec.name, spec_command(spec)) for spec in specs]  # every lookup first
+        commands = [(spec.name, [*prefix, *spec_command(spec)]) for spec in specs]  # every lookup first
         for name, argv in commands:
             self.start_process(name, argv)
         return self

@@ -130,6 +130,31 @@ def test_launched_graph_api(fake_prefix, monkeypatch, capsys):
     assert 'sending SIGTERM' in out.err
 
 
+def test_start_runs_each_spec_under_a_prefix(fake_prefix, monkeypatch):
+    """start(specs, prefix=...): each spec's whole command line (overrides file included)
+    runs under the prefix; here a shell that says what it got and execs it, as
+    ``ip netns exec`` does, so the node keeps the pid the stop sequence signals."""
+    monkeypatch.setenv('AMENT_PREFIX_PATH', fake_prefix['AMENT_PREFIX_PATH'])
+    wrapper = ['sh', '-c', 'echo "prefixed: $*"; exec "$@"', 'wrapper']
+    specs = {s.name: s for s in elbow_graph(use_sim=False, parameters={'fk_node': {'gain': 2.5}})}
+    with LaunchedGraph(echo=False) as g:
+        g.start([specs['fk_node']], prefix=wrapper)
+        g.start([specs['controller_node']])
+        line = g.wait_for_log('fk_node', r'^prefixed: ', timeout=60)
+        node_line = g.wait_for_log('fk_node', r': started ', timeout=60)
+        g.wait_for_log('controller_node', r': started ', timeout=60)
+        argv = line.split()[1:]
+        assert argv[:5] == [find_executable('elbow_fk', 'fk_node'), '--ros-args', '-r',
+                            '__node:=fk_node', '--params-file']
+        got = started([node_line])['fk_node']
+        assert got['files'] == argv[5:] and got['params'] == {'gain': 2.5}
+        assert f'pid={g.process("fk_node").pid} ' in node_line  # exec'd: the pid we signal
+        assert not [ln for ln in g.logs('controller_node') if ln.startswith('prefixed')]
+        codes = g.stop()
+    assert codes == {'fk_node': 0, 'controller_node': 0}  # both obeyed the SIGINT
+    assert not g.early_exits
+
+
 def test_an_early_exit_is_reported_and_a_missing_executable_named(fake_prefix, monkeypatch):
     monkeypatch.setenv('AMENT_PREFIX_PATH', fake_prefix['AMENT_PREFIX_PATH'])
     with LaunchedGraph(echo=False) as g:
