@@ -25,11 +25,12 @@ from elbow_integration_tests import harness as fh
 from elbow_integration_tests.netns import HostPair, HostsUnavailable
 from elbow_integration_tests.two_hosts import scenario_link_cut, two_host_environment
 
-# Tracking across the link, median over RUNNING cycles of max(|theta* - theta|, |phi* - phi|).
-# Measured here: 0.xx-0.xx deg before the cut, 0.xx-0.xx deg after the resume (15 runs, two
-# CPU hogs beside some). The bound keeps a wide margin for a loaded machine; a loop that
-# does not close, or one that tracks a stale pose, is off by degrees to tens of degrees.
-TRACKING_BOUND_DEG = 2.0
+# Tracking across the link: the median over RUNNING cycles of max(|theta* - theta|,
+# |phi* - phi|) on the sine (30 deg amplitude, 0.2 Hz). Measured here, in 14 runs (4 with two
+# CPU hogs beside): 0.021-0.027 deg before the cut, 0.013-0.028 deg after the resume. The
+# bound is about 10 times that, so a loaded machine's watchdog holds do not trip it. A loop
+# that does not close, or that tracks a stale pose, is off by degrees.
+TRACKING_BOUND_DEG = 0.25
 
 
 @pytest.fixture

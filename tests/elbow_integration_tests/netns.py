@@ -8,8 +8,10 @@
         pair.remove()
 
 Each namespace has its loopback up and one end of the veth, addressed on a private /24,
-with a route for multicast (224.0.0.0/4) through it: Fast DDS discovers over multicast
-when ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``. Needs root (CAP_NET_ADMIN and mounts: ``ip
+multicast on, with a route for multicast (224.0.0.0/4) through it, as a host's default route
+would give: Fast DDS discovers over multicast when ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``.
+(Fast DDS 3 itself does without the route: it names the interface of each multicast socket;
+tried here without it. Tools that go by the routing table do not.) Needs root (CAP_NET_ADMIN and mounts: ``ip
 netns exec`` remounts /sys). Namespaces see nothing of each other's or of the machine's
 network: only what crosses the veth.
 """

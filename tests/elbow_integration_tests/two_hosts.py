@@ -267,6 +267,7 @@ def _link_cut(graph, hosts: HostPair, arm: Recording, control: Recording, cut_si
     after = [m for m in window if m.mode == RUNNING]
     silence = closed.message.split('no valid command for ', 1)[1]
     return {'cut_side': cut_side, 'outage_s': restore_at - cut_at, 'speed_at_cut_m_s': speed,
+            'cut_took_s': cut_done - cut_at,  # `ip link set down` (1.6 s once, with two CPU hogs)
             **{k: v for k, v in up.items() if k != 'tracking_from'},
             'error_before_deg': median_error_deg(before),
             'error_before_p95_deg': float(np.percentile([angle_error_deg(m) for m in before], 95)),
