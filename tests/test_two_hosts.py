@@ -66,16 +66,20 @@ def test_loop_across_two_hosts_holds_on_a_cut_link_and_resumes_fresh(hosts, acro
     fh.report(r)
 
     # 1. the loop closes across the link and tracks
-    assert r['running_before'] > 100, r
+    assert r['running_before'] > 100, r  # 5 s of controller_state at 100 Hz, most RUNNING
     assert r['error_before_deg'] <= TRACKING_BOUND_DEG, r
 
     # 2. the cut: the plant, on its own, closes the valves within its command timeout
-    assert r['commands_after_closed'] == 0, r  # the cut really cut (nothing crossed meanwhile)
-    assert r['plant_level'] == fh.ERROR and r['plant_valves'].startswith('closed (no valid command'), r
-    # no further than the fastest rod goes during the timeout, the last command's latency
-    # and one sensor tick (plus sensor noise)
-    assert r['travel_after_last_command_m'] <= r['travel_bound_m'], r
-    assert r['hold_deviation_m'] <= fh.STILL_TOL_M, r  # then the rods hold until the link is back
+    assert r['late_crossings'] == 0, r  # the cut really cut: nothing crossed once it had taken
+    assert r['plant_level'] == fh.ERROR and r['plant_message'].startswith('valves closed: no valid command'), r
+    assert r['plant_valves'].startswith('closed (no valid command'), r
+    # at the first sensor tick after the timeout (its own measure, rounded to the ms)
+    assert r['plant_silence_s'] <= r['timeout_s'] + r['tick_s'] + 0.0005, r
+    # the rods went no further than the fastest rod goes in the timeout and two ticks
+    # (plus sensor noise), then held until the link was back
+    assert r['travel_after_last_valid_m'] <= r['travel_bound_m'], r
+    assert r['hold_deviation_m'] <= fh.STILL_TOL_M, r
+    assert r['controller_message'].startswith('valves closed: no valid measurement'), r
 
     # 3. measurements missing: the controller held (never RUNNING) and integrated nothing
     assert r['states_during'] > 0 and fh.TIMEOUT in r['modes_during'], r

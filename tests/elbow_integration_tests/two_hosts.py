@@ -34,7 +34,7 @@ from rclpy.serialization import deserialize_message
 from elbow_common.hazards import MAX_ROD_SPEED_M_S
 from elbow_common.params import overlay
 from elbow_integration_tests.harness import (
-    FIXTURES, KILL_SPEED_M_S, MIN_SPEED_M_S, PLANT, RUNNING, STILL_TOL_M, TIMEOUT, Watch, angle_error_deg,
+    FIXTURES, KILL_SPEED_M_S, MIN_SPEED_M_S, PLANT, RUNNING, STILL_TOL_M, Watch, angle_error_deg,
     between, controller_gains, diag_values, fresh_pid_mismatch, level, median_error_deg,
     plant_timeout, sine_graph, stamp_s)
 from elbow_integration_tests.netns import Host, HostPair
@@ -43,6 +43,7 @@ RECORDER = FIXTURES / 'topic_recorder.py'
 ARM_TOPICS = (Topics.PISTON_LENGTHS, Topics.DUTY_CYCLES, '/diagnostics')
 CONTROL_TOPICS = (Topics.CONTROLLER_STATE, '/diagnostics')
 CONTROLLER = 'controller_node'
+SILENCE = re.compile(r'no valid command for (\d+) ms')  # CommandGuard's closing message
 LOG_TIME = re.compile(r'^\[\w+\] \[(\d+\.\d+)\]')
 
 
@@ -110,6 +111,20 @@ class Recording:
         """After the recorder stopped: read to the end of the file, then stop the tail."""
         self._stop.set()
         self._thread.join(10.0)
+
+
+def status_in_force(watch: Watch, node: str, until: float):
+    """(status, when the node published it) of the report that announced the status ``node``
+    held at ``until``: its last report published before then, and the identical ones before
+    it (a node repeats its status in every report) back to the first."""
+    rows = [(s, p) for _, s, p in list(watch.diags) if s.name == node and p < until]
+    assert rows, f'no report from {node} before {until:.3f}'
+    status, published = rows[-1]
+    for s, p in reversed(rows):
+        if s.message != status.message or level(s) != level(status):
+            break
+        status, published = s, p
+    return status, published
 
 
 def first_row(rows: list, since: float, predicate):
@@ -182,13 +197,14 @@ def wait_moving_under_control(arm: Watch, control: Watch, min_speed: float, time
 def scenario_link_cut(graph, hosts: HostPair, workdir: Path, cut_side: str = 'control',
                       track_s: float = 5.0, outage_s: float = 3.0,
                       resume_window_s: tuple[float, float] = (1.5, 3.5)) -> dict:
-    """The sine graph across the link. Mid-motion, take ``cut_side``'s end of the cable down
-    ('arm' or 'control') for ``outage_s``, after ``track_s`` of tracking (5 s: one period of the sine). That is longer than the nodes' 2 s DDS lease, so
-    each side drops the other's participants and has to discover them again. Then bring it
-    up again. Measured: on the arm, how far the rods went and when they stood still after the
-    last command that crossed, and the plant's diagnostics; on the computer, the controller's
-    modes and PID terms while the measurements were missing, its first cycle after the
-    link came back, and the tracking error before and after."""
+    """The sine graph across the link. After ``track_s`` of tracking (5 s: one period of the
+    sine), mid-motion, take ``cut_side``'s end of the cable down ('arm' or 'control') for
+    ``outage_s``. That is longer than the nodes' 2 s DDS lease, so each side drops the
+    other's participants and has to discover them again. Then bring it up again. Measured,
+    on the arm: the plant's status through the outage, its last valid command, how far the
+    rods went after it, and whether they held. On the computer: the controller's modes and
+    PID terms while the measurements were missing, its first cycle after the link came
+    back, and the tracking error before and after."""
     arm = Recording(graph, 'recorder_arm', hosts.arm, workdir / 'arm.jsonl', ARM_TOPICS)
     control = Recording(graph, 'recorder_control', hosts.control, workdir / 'control.jsonl', CONTROL_TOPICS)
     try:
@@ -217,34 +233,34 @@ def _link_cut(graph, hosts: HostPair, arm: Recording, control: Recording, cut_si
     cut_at = time.time()
     hosts.set_link(cut_host, up=False)
     cut_done = time.time()
-    # -- the arm's side: the plant's own command timeout must close the valves
-    _, closed = aw.wait_diag(PLANT, cut_at, lambda s: s.message.startswith('valves closed: no valid command'),
-                             10.0, "'valves closed: no valid command'")
-    closed_published = aw.published_at(closed)
-    cw.wait_mode(TIMEOUT, cut_at, 10.0)
-    _, controller_diag = cw.wait_diag(CONTROLLER, cut_at, lambda s: s.message.startswith('valves closed'),
-                                      10.0, "the controller's 'valves closed'")
     time.sleep(max(0.0, cut_at + outage_s - time.time()))  # the outage itself: nothing is judged on it
     restore_at = time.time()
     hosts.set_link(cut_host, up=True)
     aw.wait_lengths_until(restore_at)
+    for watch, node in ((aw, PLANT), (cw, CONTROLLER)):
+        watch.wait(lambda: any(p >= restore_at for _, s, p in between(watch.diags, restore_at)
+                               if s.name == node), 30.0, f'a {node} report after the link came back')
 
-    # the last command that reached the arm, and the rods from the sample it answered on
-    # (the rods may move from that sample's instant, under the previous command, until the
-    # plant's timeout runs out after the command arrived)
-    crossed = between(aw.duty, cut_at - 1.0, restore_at)
-    last = crossed[-1]
-    after_closed = [r for r in crossed if r[0] > closed_published]
-    rows = aw.lengths_array(last[1], restore_at)
-    start = aw.lengths_array(last[1] - 0.01, last[1] + 1e-9)
-    origin = start[-1, 1:] if len(start) else rows[0, 1:]
-    travel = float(np.max(np.abs(rows[:, 1:] - origin))) if len(rows) else math.nan
-    latency = last[0] - last[1]  # sample -> command reaching the arm (the recorder's arrival)
-    # ticks later than the nominal period (a loaded machine) let the last command act longer
-    tick = max(period, _max_sample_gap(aw.lengths_array(last[0], last[0] + timeout + 0.05)))
-    travel_bound = MAX_ROD_SPEED_M_S * (latency + timeout + tick) + STILL_TOL_M
-    still_at, _ = aw.still_from(last[1] - 0.05, restore_at)
-    hold_deviation = aw.max_deviation(still_at + 0.02, restore_at)
+    # -- the arm's side: the status the plant held through the outage, from the report that
+    # announced it (the load may have closed and reopened the valves before the cut took)
+    closed, close_at = status_in_force(aw, PLANT, restore_at)
+    found = SILENCE.search(closed.message)
+    silence_s = int(found.group(1)) * 1e-3 if found else math.nan
+    last_valid = close_at - silence_s  # the plant's own account of its last valid command
+    crossed = between(aw.duty, cut_at - 1.0, restore_at)  # every command, valid or refused
+    late_crossings = [r for r in crossed if r[0] >= cut_done + 0.5]  # the link is down by then
+    # The valves can be open from one tick before the last valid command (the simulator
+    # applies a command over the tick interval it ends) to the first tick after the
+    # timeout. Ticks are one period apart, unless the plant was stalled: take the
+    # longest gap between its samples there (samples the recorder missed only lengthen it).
+    tick = max(period, _max_sample_gap(aw.lengths_array(last_valid - 2 * period, close_at + 0.05)))
+    before_valid = aw.lengths_array(last_valid - 0.05, last_valid)
+    moved = aw.lengths_array(last_valid, restore_at)
+    travel = (float(np.max(np.abs(moved[:, 1:] - before_valid[-1, 1:])))
+              if len(before_valid) and len(moved) else math.nan)
+    travel_bound = MAX_ROD_SPEED_M_S * (timeout + 2.0 * tick) + STILL_TOL_M
+    hold_deviation = aw.max_deviation(close_at + 0.02, restore_at)
+    controller_held, _ = status_in_force(cw, CONTROLLER, restore_at)
 
     # -- back: the controller's first cycle on a measurement from after the cut
     def resumed():
@@ -265,7 +281,6 @@ def _link_cut(graph, hosts: HostPair, arm: Recording, control: Recording, cut_si
     before = [m for m in cw.states_since(up['tracking_from'], cut_at) if m.mode == RUNNING]
     window = cw.states_since(first_at + resume_window_s[0], first_at + resume_window_s[1])
     after = [m for m in window if m.mode == RUNNING]
-    silence = closed.message.split('no valid command for ', 1)[1]
     return {'cut_side': cut_side, 'outage_s': restore_at - cut_at, 'speed_at_cut_m_s': speed,
             'cut_took_s': cut_done - cut_at,  # `ip link set down` (1.6 s once, with two CPU hogs)
             **{k: v for k, v in up.items() if k != 'tracking_from'},
@@ -273,14 +288,16 @@ def _link_cut(graph, hosts: HostPair, arm: Recording, control: Recording, cut_si
             'error_before_p95_deg': float(np.percentile([angle_error_deg(m) for m in before], 95)),
             'running_before': len(before),
             # the arm's side
-            'last_command_latency_s': latency, 'closed_after_last_command_s': closed_published - last[0],
-            'closed_after_cut_s': closed_published - cut_at, 'plant_silence': silence,
-            'still_after_last_command_s': still_at - last[0], 'travel_after_last_command_m': travel,
-            'travel_bound_m': travel_bound, 'timeout_s': timeout, 'tick_s': tick,
-            'hold_deviation_m': hold_deviation, 'commands_after_closed': len(after_closed),
-            'plant_level': level(closed), 'plant_valves': diag_values(closed).get('valves', ''),
+            'plant_message': closed.message, 'plant_level': level(closed),
+            'plant_valves': diag_values(closed).get('valves', ''),
+            'plant_silence_s': silence_s, 'timeout_s': timeout, 'tick_s': tick,
+            'closed_after_cut_s': close_at - cut_at, 'last_valid_after_cut_s': last_valid - cut_at,
+            'last_crossing_after_cut_s': crossed[-1][0] - cut_at if crossed else math.nan,
+            'late_crossings': len(late_crossings),
+            'travel_after_last_valid_m': travel, 'travel_bound_m': travel_bound,
+            'hold_deviation_m': hold_deviation,
             # the controller's side
-            'controller_message': controller_diag.message,
+            'controller_message': controller_held.message,
             'modes_during': sorted({m.mode for m in during}), 'states_during': len(during),
             'max_abs_i_during': max((abs(i) for m in during for i in m.i_term), default=math.nan),
             'max_abs_duty_during': max((abs(f) for m in during for f in m.duty), default=math.nan),
