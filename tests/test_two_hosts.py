@@ -26,8 +26,8 @@ from elbow_integration_tests.netns import HostPair, HostsUnavailable
 from elbow_integration_tests.two_hosts import scenario_link_cut, two_host_environment
 
 # Tracking across the link: the median over RUNNING cycles of max(|theta* - theta|,
-# |phi* - phi|) on the sine (30 deg amplitude, 0.2 Hz). Measured here in 20 runs of each cut
-# side, 5 of them with two CPU hogs beside, on a machine shared with other work (load 5-22):
+# |phi* - phi|) on the sine (30 deg amplitude, 0.2 Hz). Measured here in 26 runs of each cut
+# side, 6 of them with two CPU hogs beside, on a machine shared with other work (load 5-22):
 # 0.017-0.031 deg before the cut, 0.013-0.099 deg after the resume. The bound is 5 times the
 # largest, so a loaded machine's watchdog holds do not trip it. A loop that does not close,
 # or that tracks a stale pose, is off by degrees.
