@@ -106,10 +106,10 @@ def test_no_permission_for_namespaces_is_a_reason_to_skip():
     setpriv = shutil.which('setpriv')
     if os.geteuid() != 0 or setpriv is None:
         pytest.skip('needs root and setpriv to take the capabilities away')
-    script = ('import sys\n'
+    script = ('import os\n'
               'from elbow_integration_tests.netns import HostPair, HostsUnavailable\n'
               'try:\n'
-              '    HostPair.create("e2hcap%d" % __import__("os").getpid()).remove()\n'
+              '    HostPair.create(f"e2hcap{os.getpid()}").remove()\n'
               'except HostsUnavailable as exc:\n'
               '    print("unavailable:", exc)\n')
     caps = '-sys_admin,-net_admin'
