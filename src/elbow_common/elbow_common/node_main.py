@@ -21,9 +21,10 @@ from typing import Callable, Sequence
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from elbow_common import realtime
 from elbow_common.dds import Presigned, use_dds_profile
@@ -215,8 +216,14 @@ def _run(factories, argv, composed: bool) -> int:
         except ConfigError as exc:
             print(f'{label}: error: {exc}', file=sys.stderr)
             return 2
+        # spin in the executor's own loop (C++ for the EventsExecutor), back here every 0.1 s
+        # to look at the stop flag: one spin_once per event from Python costs ~15 us each
+        never = Future()
         while not stop and context.ok():
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_until_future_complete(never, timeout_sec=0.1)
+            except ExternalShutdownException:
+                break
         return 0
     finally:
         if scheduling is not None:

@@ -128,8 +128,11 @@ class DriverNode(ElbowNode):
 
     def _tick(self) -> None:
         _, dt = self.guard.on_tick()
-        self._apply()
+        # read, then write (ros2_control's order): the interval just ended ran under the valves
+        # as they were (a simulator integrates it so: open until this tick closes them on a
+        # timeout, as a real valve is); the guard's decision drives them from now on
         l1, l2 = self.arm.read(min(dt, MAX_READ_PERIOD_S))
+        self._apply()
         sec, nanosec = split_ns(self.clock.stamp_now_ns())
         l1, l2 = float(l1), float(l2)
         if not self.guard.on_reading(l1, l2):
