@@ -115,25 +115,9 @@ def rotation(theta, phi) -> np.ndarray:
     ], -2)
 
 
-def _rotation_derivatives(theta, phi):
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(phi), np.sin(phi)
-    zero = np.zeros_like(ct * cp)
-    d_theta = np.stack([
-        np.stack([-st + zero, -ct + zero, zero], -1),
-        np.stack([ct * cp, -st * cp, zero], -1),
-        np.stack([ct * sp, -st * sp, zero], -1),
-    ], -2)
-    d_phi = np.stack([
-        np.stack([zero, zero, zero], -1),
-        np.stack([-st * sp, -ct * sp, -cp + zero], -1),
-        np.stack([st * cp, ct * cp, -sp + zero], -1),
-    ], -2)
-    return d_theta, d_phi
-
-
-def _links(geom: Geometry, theta, phi):
-    """Link vectors a_i = R P_i - B_i (Eq. 3), shape (..., 2, 3), and R."""
+def link_vectors(geom: Geometry, theta, phi):
+    """Link vectors a_i = R P_i - B_i (Eq. 3), shape (..., 2, 3), and R: the reference form
+    of the IK (|a_i| - c), which the expanded one below must equal."""
     rot = rotation(np.asarray(theta, float), np.asarray(phi, float))
     links = np.einsum('...jk,ik->...ij', rot, geom.platform_points) - geom.base_points
     return links, rot
@@ -144,7 +128,7 @@ def _lengths_and_jacobian(geom: Geometry, theta, phi, with_jacobian: bool = True
 
     Written out component by component (R P_i expanded by hand) rather than as 3x3
     products: this is the inner loop of every exact solver, and the expanded form is
-    several times faster for a single pose. ``rotation``/``_links`` remain the
+    several times faster for a single pose. ``rotation``/``link_vectors`` remain the
     reference form of Eq. 1-3; the tests check the two agree.
     """
     theta = np.asarray(theta, float)[..., None]
@@ -333,6 +317,86 @@ def _newton_scalar(geom: Geometry, l1: float, l2: float, theta: float, phi: floa
     except (ZeroDivisionError, ValueError, OverflowError):
         return (math.nan, math.nan), iterations, math.inf
     return (theta, phi), iterations, residual
+
+
+class ScalarKinematics:
+    """IK, Jacobian and a guarded Newton refinement for one pose in plain floats: the 1 kHz
+    paths (fk_node), where numpy on two scalars would cost more than the arithmetic. The
+    same Eq. 1-3 as ``inverse_kinematics`` (the tests check they agree)."""
+
+    #: a Newton step that does not lower the residual is halved this many times, then dropped
+    MAX_HALVINGS = 4
+
+    def __init__(self, geom: Geometry):
+        (p1, p2), (b1, b2) = geom.platform_points.tolist(), geom.base_points.tolist()
+        self._pistons = (tuple(p1) + tuple(b1), tuple(p2) + tuple(b2))
+        self._c = geom.rest_length
+
+    def lengths(self, theta: float, phi: float) -> tuple[float, float]:
+        """(l1, l2) [m] of pose (theta, phi) [rad]."""
+        ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi)
+        (px, py, pz, bx, by, bz), (qx, qy, qz, dx, dy, dz) = self._pistons
+        x, u = ct * px - st * py, st * px + ct * py
+        ax, ay, az = x - bx, cp * u - sp * pz - by, sp * u + cp * pz - bz
+        x2, u2 = ct * qx - st * qy, st * qx + ct * qy
+        ex, ey, ez = x2 - dx, cp * u2 - sp * qz - dy, sp * u2 + cp * qz - dz
+        return (math.sqrt(ax * ax + ay * ay + az * az) - self._c,
+                math.sqrt(ex * ex + ey * ey + ez * ez) - self._c)
+
+    def lengths_and_jacobian(self, theta: float, phi: float):
+        """(l1, l2, dl1/dtheta, dl1/dphi, dl2/dtheta, dl2/dphi) of one pose."""
+        ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(phi), math.sin(phi)
+        out = []
+        for px, py, pz, bx, by, bz in self._pistons:
+            x, u = ct * px - st * py, st * px + ct * py
+            ax, ay, az = x - bx, cp * u - sp * pz - by, sp * u + cp * pz - bz
+            n = math.sqrt(ax * ax + ay * ay + az * az)
+            out.append((n - self._c, (-ax * u + (ay * cp + az * sp) * x) / n, (az * by - ay * bz) / n))
+        (f1, a, b), (f2, c, d) = out
+        return f1, f2, a, b, c, d
+
+    def refine(self, l1: float, l2: float, theta: float, phi: float, steps: int,
+               box: tuple[float, float, float, float]) -> tuple[float, float, float]:
+        """Up to ``steps`` Newton steps from (theta, phi) towards lengths (l1, l2), kept in
+        ``box`` = (theta_lo, theta_hi, phi_lo, phi_hi). The start is moved into the box; a
+        step's end is too, and it is taken only if it lowers the residual max|IK - l|
+        (else halved, at most MAX_HALVINGS times; then the refinement stops where it is).
+        So no step leaves the box, and the residual never grows. Returns (theta, phi,
+        residual [m]); a non-finite start gives a non-finite residual."""
+        t_lo, t_hi, p_lo, p_hi = box
+        theta = t_lo if theta < t_lo else t_hi if theta > t_hi else theta
+        phi = p_lo if phi < p_lo else p_hi if phi > p_hi else phi
+        if steps <= 0:
+            f1, f2 = self.lengths(theta, phi)
+            return theta, phi, max(abs(f1 - l1), abs(f2 - l2))
+        f1, f2, a, b, c, d = self.lengths_and_jacobian(theta, phi)
+        residual = max(abs(f1 - l1), abs(f2 - l2))
+        for step in range(steps):
+            r1, r2 = f1 - l1, f2 - l2
+            det = a * d - b * c
+            if not det:  # singular: no direction to go (cannot happen inside a checked workspace)
+                break
+            d_theta, d_phi = (d * r1 - b * r2) / det, (a * r2 - c * r1) / det
+            last = step == steps - 1
+            for _ in range(self.MAX_HALVINGS + 1):
+                t = theta - d_theta
+                p = phi - d_phi
+                t = t_lo if t < t_lo else t_hi if t > t_hi else t
+                p = p_lo if p < p_lo else p_hi if p > p_hi else p
+                if last:
+                    g1, g2 = self.lengths(t, p)
+                else:
+                    g1, g2, ga, gb, gc, gd = self.lengths_and_jacobian(t, p)
+                trial = max(abs(g1 - l1), abs(g2 - l2))
+                if trial < residual:
+                    break
+                d_theta, d_phi = 0.5 * d_theta, 0.5 * d_phi
+            else:
+                return theta, phi, residual  # no step lowers the residual: stay
+            theta, phi, residual, f1, f2 = t, p, trial, g1, g2
+            if not last:
+                a, b, c, d = ga, gb, gc, gd
+        return theta, phi, residual
 
 
 # A solution is accepted only if it reproduces the elongations to this many metres
