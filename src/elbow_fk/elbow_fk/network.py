@@ -143,6 +143,15 @@ class OnnxForwardKinematics:
             return np.empty((0, 2))
         return self._run(self._out_names, {INPUT_NAME: np.ascontiguousarray(arr)})[0]
 
+    def pose(self, l1: float, l2: float) -> tuple[float, float]:
+        """(theta, phi) [rad] for one pose in plain floats: the bound-buffer path without
+        the array wrapping of ``__call__`` (fk_node's 1 kHz call)."""
+        self._in1[0, 0] = l1
+        self._in1[0, 1] = l2
+        self._run_bound(self._binding)
+        theta, phi = self._out1[0].tolist()
+        return theta, phi
+
     def in_range(self, lengths, margin: float = 0.0) -> np.ndarray:
         """True where ``lengths`` lie within the training data's elongation range (+ margin m)."""
         arr = _as_lengths(lengths)
@@ -187,3 +196,8 @@ class NumpyNetwork:
         if self.cascade:
             h = np.concatenate([h, xn], axis=-1)
         return (h @ self._w2t + self.b2) * self.out_scale + self.out_offset
+
+    def pose(self, l1: float, l2: float) -> tuple[float, float]:
+        """(theta, phi) [rad] for one pose in plain floats (same as ``OnnxForwardKinematics``)."""
+        theta, phi = self(np.array([l1, l2])).tolist()
+        return theta, phi
