@@ -1,11 +1,13 @@
 """fk_node: neural forward kinematics on the piston-length topic.
 
 piston_lengths (elbow_msgs/PistonLengths) -> elbow_angles (elbow_msgs/ElbowAngles), same
-stamp, frame elbow_base. The ONNX network runs in one onnxruntime session created at start
-(``elbow_fk.fk_solver`` refines and checks its answer). A sample from a second source,
-with a bad stamp, or that the solver refuses is dropped and counted on /diagnostics: this
-node never publishes a NaN or a pose it cannot vouch for, and the controller's measurement
-timeout closes the valves when nothing valid comes.
+stamp, frame elbow_base. The ONNX network runs in one onnxruntime session created at start;
+``elbow_fk.fk_solver`` admits the lengths, refines and checks the answer against the exact
+IK, and self-tests the model before this node subscribes (a model that fails refuses the
+start with one line). A sample from a second source, with a bad stamp, or that the solver
+refuses is dropped, counted by reason on /diagnostics and logged (at most once a second):
+this node never publishes a NaN or a pose it cannot vouch for, and the controller's
+measurement timeout closes the valves when nothing valid comes.
 """
 
 from __future__ import annotations
@@ -25,12 +27,13 @@ from elbow_common.sources import SourceGuard
 from elbow_common.stamps import StampGuard, stamp_params
 from elbow_common.wire import Encoder, MalformedMessage, decode
 from elbow_fk import kinematics, network
-from elbow_fk.fk_solver import FkSolver, fk_params
+from elbow_fk.fk_solver import FkSolver, check_geometry, fk_params
 
 #: a second piston-length source: the conflict clears by itself once only one publisher has
 #: been left (and heard alone) for this long; it becomes the sensor (docs/safety.md)
 SENSOR_CONFLICT_CLEAR_S = 1.0
-_SEVERE = ('non_finite', 'outside_workspace', 'malformed', 'second_source', 'source_conflict')
+_SEVERE = ('non_finite', 'outside_workspace', 'ik_mismatch', 'malformed', 'second_source',
+           'source_conflict')
 
 
 class FkNode(ElbowNode):
@@ -41,14 +44,14 @@ class FkNode(ElbowNode):
                          + qos_params() + diagnostics_params(), standalone=standalone, **node_options)
         p = self.params
         geometry = kinematics.Geometry.from_yaml(p['geometry_file'] or None)
+        check_geometry(geometry, p['angle_tolerance_rad'])  # before the model: it names the file
         model_path = Path(p['model_path']) if p['model_path'] else network.DEFAULT_MODEL
         net = network.OnnxForwardKinematics(model_path, threads=p['onnx_threads'], geometry=geometry)
-        self.solver = FkSolver(geometry, net, p)
+        self.solver = FkSolver(geometry, net, p)  # runs the self-test: ModelError refuses the start
         self.sources = SourceGuard(
             Topics.PISTON_LENGTHS, StampGuard(p['max_stamp_age_s'], p['max_stamp_lead_s']),
             lambda: publishers_on(self, Topics.PISTON_LENGTHS), auto_clear_s=SENSOR_CONFLICT_CLEAR_S)
-        self.params.on_change(lambda *_: self.sources.set_stamp_limits(
-            self.params['max_stamp_age_s'], self.params['max_stamp_lead_s']))
+        self.params.on_change(self._on_parameter_change)
         self._encoder = Encoder(BASE_FRAME)
         self._processing = LatencyWindow()  # callback entry -> publish() returned
         self._compute = LatencyWindow()  # callback entry -> publish() called (our own work)
@@ -60,10 +63,17 @@ class FkNode(ElbowNode):
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
         self.diagnostics.values.update(
             model=model_path.name, processing=self._processing.summary,
-            compute=self._compute.summary, refinement_steps=lambda: p['refinement_steps'],
+            compute=self._compute.summary, refinement_steps=p['refinement_steps'],
+            ik_tolerance_m=lambda: p['ik_tolerance_m'],
+            angle_tolerance_rad=lambda: p['angle_tolerance_rad'],
+            self_test=dict(self.solver.self_test),
             parameter_changes=lambda: p.changes, last_parameter_change=lambda: p.last_change)
         self.diagnostics.on_report.append(self._refresh_sources)
         self.diagnostics.set(OK, f'running {model_path.name} for {geometry.source}')
+
+    def _on_parameter_change(self, *_):
+        self.sources.set_stamp_limits(self.params['max_stamp_age_s'], self.params['max_stamp_lead_s'])
+        self.solver.configure()
 
     def _refresh_sources(self):
         self.sources.refresh(self.clock.monotonic())
