@@ -21,6 +21,7 @@ setup(
         'console_scripts': [
             'train_network = elbow_fk_training.training:main',
             'network_study = elbow_fk_training.study:main',
+            'network_table3 = elbow_fk_training.table3:main',
             'fk_benchmark = elbow_fk_training.fk_benchmark:main',
         ],
     },

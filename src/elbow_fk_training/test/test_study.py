@@ -1,0 +1,98 @@
+"""The study of Tables 1-2 (network_study) and Table 3 (network_table3): rounds of seeds, the
+time budget (driven by a fake clock, not the wall), the printed tables."""
+
+import json
+
+import pytest
+
+from elbow_fk.kinematics import Geometry
+from elbow_fk_training import study, table3
+from elbow_fk_training.training import LMConfig
+
+TINY = LMConfig(epochs=2, show=0)
+COLUMNS = [('cascade', 'zscore'), ('feedforward', 'none')]
+
+
+class FakeClock:
+    """Time that moves only when ``advance`` is called: here by the study's log line after
+    each training, so every training 'takes' ``per_training`` seconds."""
+
+    def __init__(self, per_training: float):
+        self.per_training, self.now, self.lines = per_training, 0.0, []
+
+    def __call__(self) -> float:
+        return self.now
+
+    def log(self, line: str) -> None:
+        self.lines.append(line)
+        if line.startswith('['):  # one per training
+            self.now += self.per_training
+
+
+@pytest.fixture(scope='module')
+def geom():
+    return Geometry.from_yaml()
+
+
+def test_rounds_give_every_column_the_same_seeds(geom, tmp_path):
+    out = tmp_path / 'study.json'
+    record = study.run_study(geom, [2, 3], COLUMNS, runs=3, budget_s=None, config=TINY,
+                             first_seed=4, out=out, log=lambda *_: None)
+    assert record['rounds_done'] == 3
+    for hidden in ('2', '3'):
+        for runs in record['tables'][hidden]['runs']:
+            assert [r['seed'] for r in runs] == [4, 5, 6]
+    assert json.loads(out.read_text())['rounds_done'] == 3
+
+
+@pytest.mark.parametrize('budget, rounds', [(150.0, 2), (180.0, 3), (1.0, 1)])
+def test_the_budget_stops_after_the_last_round_that_fits(geom, budget, rounds):
+    # 2 trainings of 30 s per round: a round takes 60 s; a round starts only if it is
+    # predicted to end within the budget (the first always runs)
+    clock = FakeClock(30.0)
+    record = study.run_study(geom, [2], COLUMNS, runs=20, budget_s=budget, config=TINY,
+                             clock=clock, log=clock.log)
+    assert record['rounds_done'] == rounds
+    assert all(len(runs) == rounds for runs in record['tables']['2']['runs'])
+    assert any(f'stopping after {rounds} complete rounds' in line for line in clock.lines)
+
+
+def test_tables_print_ours_beside_the_paper_with_the_spread(geom, tmp_path, capsys):
+    out = tmp_path / 'study.json'
+    study.run_study(geom, [10], COLUMNS, runs=2, budget_s=None, config=TINY, out=out,
+                    log=lambda *_: None)
+    assert study.main(['--from-json', str(out)]) == 0
+    text = capsys.readouterr().out
+    assert 'Table 1: 10 neurons (ours / paper)' in text
+    assert '/ 761' in text and '/ 908' in text  # the paper's mean epochs, CF zscore and FF -
+    for row in ('grid worst err median', 'grid worst err min..max', 'best seed', 'runs (seeds)'):
+        assert row in text
+    assert '2 (0-1)' in text
+
+
+def test_bad_study_arguments_are_refused(capsys):
+    assert study.main(['--runs', '0']) == 2
+    assert study.main(['--budget', '-1']) == 2
+    with pytest.raises(SystemExit):
+        study.main(['--columns', 'cascade:standard'])
+
+
+def test_table3_prints_the_shipped_network_beside_the_paper(capsys):
+    assert table3.main([]) == 0
+    text = capsys.readouterr().out
+    assert 'Cascade forward' in text and 'Levenberg' in text and '108' in text and '9.990e-07' in text
+    assert 'worst error, 1-degree grid (12831 poses)' in text and '0.229 deg' in text
+
+
+def test_table3_places_the_model_among_the_study_seeds(tmp_path, capsys):
+    runs = [{'seed': s, 'grid_max_error_deg': e} for s, e in [(4, 0.4), (5, 0.229), (6, 0.3)]]
+    record = {'columns': [{'type': 'cascade', 'preprocess': 'zscore'}],
+              'tables': {'30': {'runs': [runs]}}}
+    path = tmp_path / 'study.json'
+    path.write_text(json.dumps(record))
+    assert table3.main(['--study', str(path)]) == 0
+    text = capsys.readouterr().out
+    assert 'seeds trained with this recipe' in text and '3 (4-6)' in text
+    assert 'min 0.229, median 0.300, max 0.400 deg' in text
+    assert '0.229 deg: rank 1 of 3' in text
+    assert '2 of 3' in text  # within the paper's 0.35 deg
