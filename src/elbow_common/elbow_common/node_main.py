@@ -34,6 +34,38 @@ from elbow_common.parameter_files import check_parameter_files, unknown_sections
 _ARGS: dict[int, list[str]] = {}
 
 
+class StopSignals:
+    """While active, SIGINT/SIGTERM (and any of ``signals``) are only counted: the loop that
+    holds it polls ``count`` and ends in its own time (after its nodes' last words).
+    Used by every elbow main loop: the nodes', the tools', the launcher's. Outside the main
+    thread (where Python cannot install handlers) it does nothing."""
+
+    def __init__(self, signals=(signal.SIGINT, signal.SIGTERM), on_signal=None):
+        self.signals = tuple(signals)
+        self.count = 0
+        self._on_signal = on_signal
+        self._previous = {}
+
+    def _handler(self, signum, _frame):
+        self.count += 1  # only plain assignments here: the loop polls
+        if self._on_signal is not None:
+            self._on_signal(self.count)
+
+    def __bool__(self) -> bool:
+        return self.count > 0
+
+    def __enter__(self) -> 'StopSignals':
+        import threading
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {s: signal.signal(s, self._handler) for s in self.signals}
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+
 def process_params() -> list[Param]:
     """Parameters of a process, not of one node: declared by a node running alone, or by
     the container for all the nodes it holds."""
@@ -104,6 +136,16 @@ def _executor(kind: str, context: Context):
     return EventsExecutor(context=context)
 
 
+def _process_values(argv, name: str) -> dict:
+    """The process parameters the command line gives the process's node ``name``."""
+    from elbow_common.parameter_files import node_identity, node_overrides
+    from elbow_common.params import overlay
+    names = {p.name for p in process_params()}
+    node, namespace = node_identity(argv, name)
+    given = {k: o.value for k, o in node_overrides(argv, node, namespace).items() if k in names}
+    return overlay(process_params(), given, 'process parameters')
+
+
 def _startup_problem(argv) -> str | None:
     problem = check_parameter_files(argv)
     if problem:
@@ -142,14 +184,13 @@ def _run(factories, argv, composed: bool) -> int:
     if problem is not None:
         print(f'{label}: error: {problem}', file=sys.stderr)
         return 2
-    stop: list[int] = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: stop.append(signum))
+    stop = StopSignals().__enter__()  # held until the process ends
     nodes: list[ElbowNode] = []
     scheduling = None
     current = label  # the node being built, to name it in a start-up error
     try:
         try:
+            realtime.check_scheduling(_process_values(argv, label))  # before any node runs
             if composed:
                 nodes.append(_ContainerNode())
             for factory in factories:
@@ -157,7 +198,6 @@ def _run(factories, argv, composed: bool) -> int:
                 nodes.append(factory(standalone=False) if composed else factory())
             current = label
             process = nodes[0].params
-            realtime.check_scheduling(process)
         except (ConfigError, OSError, ValueError) as exc:
             print(f'{current}: error: {exc}', file=sys.stderr)
             return 2
