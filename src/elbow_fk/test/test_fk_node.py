@@ -162,13 +162,20 @@ def test_bad_piston_lengths_are_counted_by_reason_and_never_published(fk, kind, 
 def test_out_of_order_and_malformed_samples(fk):
     ok = kinematics.inverse_kinematics_single(GEOM, -20 * DEG, 70 * DEG)
     fk.send_until(lambda: fk.send(*ok), lambda: fk.poses, 'a pose first')
-    last = fk.poses[-1].header.stamp
-    older = last.sec * 10**9 + last.nanosec - 1_000_000  # 1 ms before the last accepted sample
-    fk.send_until(lambda: fk.send(*ok, stamp_ns=older), lambda: fk.count('out_of_order') >= 3,
+    repeated = []
+
+    def valid_then_its_stamp_again():
+        before = len(fk.poses)
+        fk.send_until(lambda: fk.send(*ok), lambda: len(fk.poses) > before, 'a fresh pose')
+        last = fk.poses[-1].header.stamp  # the last accepted sample's stamp, sent again
+        repeated.append(fk.send(*ok, stamp_ns=last.sec * 10**9 + last.nanosec))
+
+    fk.send_until(valid_then_its_stamp_again, lambda: fk.count('out_of_order') >= 3,
                   'out of order counted')
+    stamps = [(p.header.stamp.sec, p.header.stamp.nanosec) for p in fk.poses]
+    assert len(stamps) == len(set(stamps))  # no stamp published twice
     fk.send_until(lambda: fk.send(0, 0, raw=b'\x00\x01\x00\x00garbage'),
                   lambda: fk.count('malformed') >= 3, 'malformed counted')
-    assert all((p.header.stamp.sec, p.header.stamp.nanosec) != divmod(older, 10**9) for p in fk.poses)
 
 
 def test_tightened_ik_tolerance_applies_at_once_and_cannot_be_loosened(fk):
