@@ -23,6 +23,7 @@ setup(
             'network_study = elbow_fk_training.study:main',
             'network_table3 = elbow_fk_training.table3:main',
             'fk_benchmark = elbow_fk_training.fk_benchmark:main',
+            'fk_decisions = elbow_fk_training.fk_decisions:main',
         ],
     },
 )

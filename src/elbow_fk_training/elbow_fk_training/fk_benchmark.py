@@ -1,25 +1,30 @@
-"""FK benchmark: accuracy and speed of the neural FK against the exact solvers.
+"""FK benchmark: every forward-kinematics method on the same poses: worst error, time per pose,
+and how that compares with scipy's fsolve (the analogue of the paper's MATLAB ``solve``).
 
-Accuracy: the 1-degree grid (the paper's 12,831 training poses) and random poses off
-the grid (seeded, uniform over the workspace), for the network alone and followed by
-one and two Newton steps (``kinematics.newton_step``); paper Tables 4 and 5 recomputed.
-Speed: median time per pose, in one run, of onnxruntime (single pose and batch), the
-same network in numpy, exact Newton, the closed form and scipy.optimize.fsolve (the
-analogue of the MATLAB ``solve`` the paper compares against).
+Methods: the network (onnxruntime, per model), the network followed by one and two exact
+Newton steps (``kinematics.newton_step``), fk_node's whole solver (``FkSolver.solve`` with
+the shipped parameters: admission, network, guarded Newton, IK check), the same network in
+numpy, exact Newton (``forward_kinematics``), the closed form, and fsolve (from the
+workspace centre, with a finite-difference and with the analytic Jacobian).
 
-Errors are in degrees. The paper's relative error |error| / |true| (in %) is undefined
-at true = 0 (theta = 0 and phi = 0 are both in the grid), so its mean is taken over the
-poses with |true| >= 1 deg only (the count excluded is printed); the range-normalised
-error |error| / (angle range: 140 deg for theta, 90 deg for phi), which covers every
-pose, is printed beside it.
+Accuracy: every method on every pose of the 1-degree grid (the paper's 12,831 training
+poses) and of a seeded random set off the grid (default 100,000): batch calls where the
+method has them, one call per pose otherwise (fsolve, the solver). Errors in degrees; the
+paper's relative error |error| / |true| (in %) is undefined at true = 0, so its mean is
+over the poses with |true| >= 1 deg (the count excluded is printed), and the
+range-normalised error |error| / (140 deg theta, 90 deg phi) is printed beside it.
+Speed: the median time of one call per pose over the same first ``--single`` random poses
+for every method; batch: the median of ``--repeats`` calls on ``--batch`` poses. The paper's
+Tables 4 and 5 are recomputed too.
 
-    fk_benchmark [--model PATH]... [--json out.json]      (or python -m elbow_fk.benchmark)
+    fk_benchmark [--model PATH]... [--json out.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import sys
 import time
@@ -44,27 +49,32 @@ PAPER_TABLE_5 = [  # E_theta, E_phi %: ANN, solve
     ((0.24, 2.90), (16.54, 28.60)),
 ]
 REL_FLOOR_DEG = 1.0
+FSOLVE = 'scipy fsolve (finite-difference Jacobian)'
 
 
 # ----------------------------------------------------------------------------- helpers
 
 def error_stats(estimate: np.ndarray, truth: np.ndarray, geom: kin.Geometry) -> dict:
-    """Absolute (deg) and relative (%) errors of (theta, phi) estimates, per angle."""
+    """Absolute (deg) and relative (%) errors of (theta, phi) estimates, per angle; NaN
+    estimates (a refused sample) are counted apart."""
     err = np.degrees(np.abs(estimate - truth))
+    refused = ~np.all(np.isfinite(err), axis=-1)
+    err, truth = err[~refused], truth[~refused]
     true_deg = np.abs(np.degrees(truth))
     ranges = np.degrees([np.ptp(geom.theta_limits), np.ptp(geom.phi_limits)])
-    out = {}
+    out = {'refused': int(np.count_nonzero(refused)), 'n': int(len(estimate))}
     for k, name in enumerate(('theta', 'phi')):
         e = err[:, k]
         keep = true_deg[:, k] >= REL_FLOOR_DEG
-        finite = bool(np.all(np.isfinite(e)))
         out[name] = {
-            'max_abs_deg': float(np.max(e)) if finite else float('nan'),
-            'mean_abs_deg': float(np.mean(e)) if finite else float('nan'),
-            'mean_rel_pct': float(np.mean(e[keep] / true_deg[keep, k]) * 100) if finite else float('nan'),
+            'max_abs_deg': float(np.max(e)) if len(e) else math.nan,
+            'mean_abs_deg': float(np.mean(e)) if len(e) else math.nan,
+            'mean_rel_pct': float(np.mean(e[keep] / true_deg[keep, k]) * 100) if np.any(keep) else math.nan,
             'rel_excluded': int(np.count_nonzero(~keep)),
-            'mean_range_pct': float(np.mean(e) / ranges[k] * 100) if finite else float('nan'),
+            'mean_range_pct': float(np.mean(e) / ranges[k] * 100) if len(e) else math.nan,
         }
+    out['max_abs_deg'] = max(out['theta']['max_abs_deg'], out['phi']['max_abs_deg'])
+    out['mean_abs_deg'] = 0.5 * (out['theta']['mean_abs_deg'] + out['phi']['mean_abs_deg'])
     return out
 
 
@@ -122,6 +132,20 @@ def make_fsolve(geom: kin.Geometry, analytic_jacobian: bool = False):
     return solve
 
 
+def make_solver(geom: kin.Geometry, onnx_net, **overrides):
+    """fk_node's solver with the shipped parameters: (2,) lengths -> (2,) angles, NaN if refused."""
+    from elbow_common.params import defaults
+    from elbow_fk.fk_solver import FkSolver, fk_params
+
+    solver = FkSolver(geom, onnx_net, {**defaults(fk_params()), **overrides})
+
+    def solve(lengths):
+        theta, phi, _ = solver.solve(float(lengths[0]), float(lengths[1]))
+        return np.array([theta, phi])
+
+    return solve, solver
+
+
 def load_network(path: Path, geom: kin.Geometry, threads: int):
     from elbow_fk.network import NumpyNetwork, OnnxForwardKinematics
 
@@ -129,21 +153,58 @@ def load_network(path: Path, geom: kin.Geometry, threads: int):
             NumpyNetwork(path, geometry=geom))
 
 
-def _refine(geom, lengths, angles, steps):
-    for _ in range(steps):
-        angles = kin.newton_step(geom, lengths, angles)
-    return angles
+def _refined(geom, net, steps):
+    def run(lengths):
+        angles = net(lengths)
+        for _ in range(steps):
+            angles = kin.newton_step(geom, lengths, angles)
+        return angles
+    return run
+
+
+def methods(geom, nets: dict) -> list[tuple[str, object, object]]:
+    """(name, single-pose callable, batch callable or None), in the printed order."""
+    rows = []
+    for label, (onnx_net, numpy_net) in nets.items():
+        rows += [(f'{label}: network (onnxruntime)', onnx_net, onnx_net),
+                 (f'{label}: network + 1 Newton step', _refined(geom, onnx_net, 1), _refined(geom, onnx_net, 1)),
+                 (f'{label}: network + 2 Newton steps', _refined(geom, onnx_net, 2), _refined(geom, onnx_net, 2)),
+                 (f'{label}: fk_node solver (refinement_steps 1)', make_solver(geom, onnx_net)[0], None),
+                 (f'{label}: network (numpy)', numpy_net, numpy_net)]
+    rows.append(('exact Newton (forward_kinematics)', lambda x: kin.forward_kinematics(geom, x),
+                 lambda x: kin.forward_kinematics(geom, x)))
+    if kin.is_mirror_symmetric(geom):
+        rows.append(('closed form (degree-8 polynomial)',
+                     lambda x: kin.forward_kinematics_closed_form(geom, x),
+                     lambda x: kin.forward_kinematics_closed_form(geom, x)))
+    rows += [(FSOLVE, make_fsolve(geom), None),
+             ('scipy fsolve (analytic Jacobian)', make_fsolve(geom, True), None)]
+    return rows
 
 
 # ----------------------------------------------------------------------------- sections
 
-def accuracy(geom, net, datasets) -> dict:
+def accuracy(geom, rows, datasets) -> dict:
+    """{method: {data set: error_stats, 'all': error_stats}} on every pose of every set."""
     out = {}
-    for name, (poses, lengths) in datasets.items():
-        raw = net(lengths)
-        out[name] = {'n': len(poses)}
-        for steps, label in ((0, 'network'), (1, 'network + 1 Newton'), (2, 'network + 2 Newton')):
-            out[name][label] = error_stats(_refine(geom, lengths, raw, steps), poses, geom)
+    for name, single, batch in rows:
+        out[name] = {}
+        estimates, truths = [], []
+        for label, (poses, lengths) in datasets.items():
+            est = batch(lengths) if batch is not None else np.array([single(x) for x in lengths])
+            out[name][label] = error_stats(est, poses, geom)
+            estimates.append(est)
+            truths.append(poses)
+        out[name]['all'] = error_stats(np.concatenate(estimates), np.concatenate(truths), geom)
+    return out
+
+
+def speed(rows, lengths, n_single: int, batch: int, repeats: int) -> dict:
+    """{method: {'single_ns', 'batch_ns'}} on the same poses for every method."""
+    out = {}
+    for name, single, batched in rows:
+        out[name] = {'single_ns': median_ns_single(single, lengths[:n_single]),
+                     'batch_ns': median_ns_batch(batched, lengths[:batch], repeats) if batched else None}
     return out
 
 
@@ -154,7 +215,7 @@ def paper_tables(geom, net, fsolve) -> list[dict]:
         truth = np.radians(pose_deg, dtype=float)
         lengths = kin.inverse_kinematics(geom, *truth)
         ours = net(lengths)
-        refined = _refine(geom, lengths, ours, 1)
+        refined = kin.newton_step(geom, lengths, ours)
         fs = fsolve(lengths)
         rel = lambda est: (np.abs(np.degrees(est) - pose_deg) / np.abs(pose_deg) * 100).tolist()  # noqa: E731
         rows.append({
@@ -170,72 +231,45 @@ def paper_tables(geom, net, fsolve) -> list[dict]:
     return rows
 
 
-def speed(geom, nets: dict, poses, lengths, n_single: int, batch: int, repeats: int,
-          fsolve_n: int) -> list[dict]:
-    """Rows: method, mode, ns per pose, max abs error (deg) on the timed sample."""
-    single_l, single_p = lengths[:n_single], poses[:n_single]
-    batch_l, batch_p = lengths[:batch], poses[:batch]
-    rows = []
-
-    def add(method, mode, ns, est, truth):
-        err = float(np.max(np.degrees(np.abs(np.asarray(est) - truth))))
-        rows.append({'method': method, 'mode': mode, 'ns_per_pose': ns, 'max_abs_err_deg': err})
-
-    def single(method, fn, inputs=single_l, truth=single_p):
-        ns = median_ns_single(fn, inputs)
-        add(method, 'single', ns, [fn(x) for x in inputs], truth)
-
-    def batched(method, fn):
-        add(method, f'batch {batch}', median_ns_batch(fn, batch_l, repeats), fn(batch_l), batch_p)
-
-    for label, (onnx_net, numpy_net) in nets.items():
-        single(f'{label}: onnxruntime', onnx_net)
-        batched(f'{label}: onnxruntime', onnx_net)
-        single(f'{label}: numpy', numpy_net)
-        batched(f'{label}: numpy', numpy_net)
-        single(f'{label}: onnxruntime + 1 Newton step',
-               lambda x, f=onnx_net: kin.newton_step(geom, x, f(x)))
-        batched(f'{label}: onnxruntime + 1 Newton step',
-                lambda x, f=onnx_net: kin.newton_step(geom, x, f(x)))
-    single('exact Newton (forward_kinematics)', lambda x: kin.forward_kinematics(geom, x))
-    batched('exact Newton (forward_kinematics)', lambda x: kin.forward_kinematics(geom, x))
-    if kin.is_mirror_symmetric(geom):
-        single('closed form (degree-8 polynomial)',
-               lambda x: kin.forward_kinematics_closed_form(geom, x))
-        batched('closed form (degree-8 polynomial)',
-                lambda x: kin.forward_kinematics_closed_form(geom, x))
-    single('scipy fsolve (finite-difference Jacobian)', make_fsolve(geom),
-           lengths[:fsolve_n], poses[:fsolve_n])
-    single('scipy fsolve (analytic Jacobian)', make_fsolve(geom, True),
-           lengths[:fsolve_n], poses[:fsolve_n])
-    return rows
-
-
 # ----------------------------------------------------------------------------- printing
 
-def _fmt_time(ns: float) -> str:
-    return f'{ns / 1e3:9.2f} us' if ns >= 1e3 else f'{ns:9.0f} ns'
+def _fmt_time(ns) -> str:
+    if ns is None:
+        return '-'
+    return f'{ns / 1e3:.2f} us' if ns >= 1e3 else f'{ns:.0f} ns'
 
 
-def print_accuracy(label: str, acc: dict) -> None:
-    print(f'\n== Accuracy: {label}')
-    print(f'   (abs error in deg; rel = mean |err|/|true| % over |true| >= {REL_FLOOR_DEG:g} deg; '
-          f'range = mean |err|/range %)')
-    head = (f'{"data set":<26}{"method":<21}{"max th":>9}{"max ph":>9}{"mean th":>10}'
-            f'{"mean ph":>10}{"rel th%":>10}{"rel ph%":>10}{"rng th%":>10}{"rng ph%":>10}')
+def print_summary(acc: dict, times: dict, n_poses: int, note: str) -> None:
+    fs = times[FSOLVE]['single_ns']
+    print(f'\n== Every method on the same {n_poses} poses (worst and mean error over all of them; '
+          f'time: {note})')
+    width = max(len(m) for m in acc) + 2
+    head = (f'{"method":<{width}}{"worst err deg":>14}{"mean err deg":>14}{"refused":>9}'
+            f'{"one call":>12}{"batch/pose":>12}{"vs fsolve":>11}')
     print(head)
     print('-' * len(head))
     for name, res in acc.items():
-        for method, s in res.items():
-            if method == 'n':
+        a, t = res['all'], times[name]
+        print(f'{name:<{width}}{a["max_abs_deg"]:14.2e}{a["mean_abs_deg"]:14.2e}{a["refused"]:9d}'
+              f'{_fmt_time(t["single_ns"]):>12}{_fmt_time(t["batch_ns"]):>12}'
+              f'{fs / t["single_ns"]:10.1f}x')
+
+
+def print_accuracy(acc: dict) -> None:
+    print('\n== Accuracy per data set (abs error in deg; rel = mean |err|/|true| % over |true| >= '
+          f'{REL_FLOOR_DEG:g} deg; range = mean |err|/range %)')
+    head = (f'{"method":<48}{"data set":<24}{"max th":>9}{"max ph":>9}{"mean th":>10}{"mean ph":>10}'
+            f'{"rel th%":>10}{"rel ph%":>10}{"rng th%":>10}{"rng ph%":>10}')
+    print(head)
+    print('-' * len(head))
+    for name, res in acc.items():
+        for label, s in res.items():
+            if label == 'all':
                 continue
             t, p = s['theta'], s['phi']
-            print(f'{name:<26}{method:<21}{t["max_abs_deg"]:9.2e}{p["max_abs_deg"]:9.2e}'
+            print(f'{name[:47]:<48}{label:<24}{t["max_abs_deg"]:9.2e}{p["max_abs_deg"]:9.2e}'
                   f'{t["mean_abs_deg"]:10.2e}{p["mean_abs_deg"]:10.2e}{t["mean_rel_pct"]:10.2e}'
                   f'{p["mean_rel_pct"]:10.2e}{t["mean_range_pct"]:10.2e}{p["mean_range_pct"]:10.2e}')
-        first = next(v for k, v in res.items() if k != 'n')
-        print(f'{"":<26}(n = {res["n"]}; rel excludes {first["theta"]["rel_excluded"]} poses '
-              f'for theta, {first["phi"]["rel_excluded"]} for phi)')
 
 
 def print_tables(label: str, rows: list[dict]) -> None:
@@ -273,61 +307,6 @@ def print_tables(label: str, rows: list[dict]) -> None:
           f'paper solve {mean("paper_solve_rel_pct"):.2f} %, fsolve {mean("fsolve_rel_pct"):.1e} %')
 
 
-def print_speed(rows: list[dict], meta: dict) -> None:
-    print(f'\n== Speed per pose (median over repeats, time.perf_counter_ns; {meta["note"]})')
-    width = max(len(r['method']) for r in rows) + 2
-    head = f'{"method":<{width}}{"mode":<12}{"time/pose":>13}{"max abs err deg":>17}'
-    print(head)
-    print('-' * len(head))
-    for r in rows:
-        print(f'{r["method"]:<{width}}{r["mode"]:<12}{_fmt_time(r["ns_per_pose"]):>13}'
-              f'{r["max_abs_err_deg"]:17.2e}')
-
-
-def verdict(rows: list[dict], model_labels: list[str]) -> list[str]:
-    """Plain-language answer to the paper's speed claim, from the measured rows."""
-    t = {(r['method'], r['mode']): r for r in rows}
-
-    def get(method, single=True):
-        for (m, mode), r in t.items():
-            if m == method and (mode == 'single') == single:
-                return r
-        return None
-
-    fs = get('scipy fsolve (finite-difference Jacobian)')
-    nt, nt_b = get('exact Newton (forward_kinematics)'), get('exact Newton (forward_kinematics)', False)
-    cf = get('closed form (degree-8 polynomial)')
-    exact_err = max(r['max_abs_err_deg'] for r in (nt, nt_b, cf) if r)
-    lines = []
-    for label in model_labels:
-        ox, ox_b = get(f'{label}: onnxruntime'), get(f'{label}: onnxruntime', False)
-        ref, ref_b = get(f'{label}: onnxruntime + 1 Newton step'), get(
-            f'{label}: onnxruntime + 1 Newton step', False)
-        us = lambda r: r['ns_per_pose'] / 1e3  # noqa: E731
-        lines.append(
-            f'{label}: single pose, network (onnxruntime) {us(ox):.2f} us vs scipy fsolve '
-            f'{us(fs):.1f} us: ratio network/fsolve = {us(ox) / us(fs):.3f} '
-            f'({us(fs) / us(ox):.0f}x faster) -> the paper\'s claim '
-            + ('HOLDS against fsolve.' if us(ox) < us(fs) else 'does NOT hold against fsolve.'))
-        lines.append(
-            f'{label}: single pose, network/exact Newton = {us(ox):.2f}/{us(nt):.2f} us = '
-            f'{us(ox) / us(nt):.3f}'
-            + (f'; network/closed form = {us(ox) / us(cf):.3f}' if cf else '')
-            + f'; batch of {ox_b["mode"].split()[-1]}: network/Newton = '
-              f'{ox_b["ns_per_pose"]:.0f}/{nt_b["ns_per_pose"]:.0f} ns = '
-              f'{ox_b["ns_per_pose"] / nt_b["ns_per_pose"]:.3f} -> the network is '
-            + ('faster than a well-implemented exact Newton too' if ox['ns_per_pose'] < nt['ns_per_pose']
-               and ox_b['ns_per_pose'] < nt_b['ns_per_pose'] else
-               'NOT faster than a well-implemented exact Newton in every mode') + '.')
-        lines.append(
-            f'{label}: but it is not exact: max error {ox["max_abs_err_deg"]:.3g} deg alone, '
-            f'{ref["max_abs_err_deg"]:.3g} deg after 1 Newton step ({us(ref):.2f} us single, '
-            f'{ref_b["ns_per_pose"]:.0f} ns batch), vs <= {exact_err:.1g} deg for the exact '
-            f'solvers (fsolve: {fs["max_abs_err_deg"]:.1g} deg at its default xtol); single pose, '
-            f'network + 1 Newton step / exact Newton = {us(ref) / us(nt):.2f}.')
-    return lines
-
-
 # ----------------------------------------------------------------------------- main
 
 def _default_models() -> list[Path]:
@@ -346,7 +325,6 @@ def main(argv=None) -> int:
     ap.add_argument('--single', type=int, default=2000, help='poses timed one call each')
     ap.add_argument('--batch', type=int, default=1000, help='batch size for the batch timings')
     ap.add_argument('--repeats', type=int, default=50, help='repeats of each batch timing')
-    ap.add_argument('--fsolve', type=int, default=1000, help='poses timed with fsolve')
     ap.add_argument('--threads', type=int, default=1, help='onnxruntime threads')
     ap.add_argument('--json', type=Path, help='also save all figures to this JSON file')
     args = ap.parse_args(argv)
@@ -355,21 +333,15 @@ def main(argv=None) -> int:
     try:
         geom = kin.Geometry.from_yaml(args.geometry)
         kin.check_workspace(geom)
-    except kin.GeometryError as exc:
-        print(f'fk_benchmark: {exc}', file=sys.stderr)
-        return 2
-    try:
-        models = args.model or _default_models()
         nets = {}
-        for path in models:
-            label = Path(path).stem
-            if label in nets:
-                label = str(path)
+        for path in args.model or _default_models():
+            label = Path(path).stem if Path(path).stem not in nets else str(path)
             nets[label] = load_network(Path(path), geom, args.threads)
+        rows = methods(geom, nets)
     except ImportError as exc:
         print(f'fk_benchmark: the network runtime is not available ({exc})', file=sys.stderr)
         return 2
-    except ValueError as exc:   # network.ModelError
+    except ValueError as exc:   # GeometryError, network.ModelError (a model the self-test refuses)
         print(f'fk_benchmark: {exc}', file=sys.stderr)
         return 2
 
@@ -379,34 +351,28 @@ def main(argv=None) -> int:
         f'grid 1 deg ({len(grid)})': (grid, kin.inverse_kinematics(geom, grid[:, 0], grid[:, 1])),
         f'random off-grid ({len(rand)})': (rand, kin.inverse_kinematics(geom, rand[:, 0], rand[:, 1])),
     }
-    fsolve = make_fsolve(geom)
+    n_poses = len(grid) + len(rand)
     print(f'fk_benchmark: geometry {geom.source}; models: '
           + ', '.join(f'{k} ({v[0].path})' for k, v in nets.items()))
-    report = {'geometry': geom.source, 'seed': args.seed, 'models': {}, 'python': sys.version.split()[0],
-              'machine': platform.machine(), 'relative_error_definition':
-              f'mean |err|/|true| * 100 over |true| >= {REL_FLOOR_DEG} deg; range-normalised: '
-              f'mean |err| / (theta range 140 deg, phi range 90 deg) * 100'}
-    for label, (onnx_net, numpy_net) in nets.items():
-        grid_l = datasets[next(iter(datasets))][1]
-        agree = float(np.max(np.abs(onnx_net(grid_l) - numpy_net(grid_l))))
-        acc = accuracy(geom, onnx_net, datasets)
-        print_accuracy(f'{label} (onnxruntime; numpy network agrees to {np.degrees(agree):.1e} deg)', acc)
-        rows = paper_tables(geom, onnx_net, fsolve)
-        print_tables(label, rows)
-        report['models'][label] = {'path': str(onnx_net.path), 'onnx_vs_numpy_max_rad': agree,
-                                   'accuracy': acc, 'paper_tables': rows}
-
-    poses, lengths = datasets[next(k for k in datasets if k.startswith('random'))]
-    note = (f'single: {args.single} poses one call each (fsolve: {args.fsolve}); batch: '
-            f'{args.repeats} repeats of {args.batch} poses; onnxruntime threads={args.threads}')
-    rows = speed(geom, nets, poses, lengths, args.single, args.batch, args.repeats, args.fsolve)
-    print_speed(rows, {'note': note})
-    lines = verdict(rows, list(nets))
-    print('\n== Verdict')
-    for line in lines:
-        print('  ' + line)
-    report.update({'speed': rows, 'speed_note': note, 'verdict': lines,
-                   'elapsed_s': time.perf_counter() - start})
+    acc = accuracy(geom, rows, datasets)
+    note = (f'median of one call per pose on the same {args.single} random poses; batch: median of '
+            f'{args.repeats} calls on {args.batch} poses; onnxruntime threads={args.threads}')
+    times = speed(rows, datasets[next(k for k in datasets if k.startswith('random'))][1],
+                  args.single, args.batch, args.repeats)
+    print_summary(acc, times, n_poses, note)
+    print_accuracy(acc)
+    fsolve = make_fsolve(geom)
+    report = {'geometry': geom.source, 'seed': args.seed, 'n_poses': n_poses,
+              'python': sys.version.split()[0], 'machine': platform.machine(),
+              'relative_error_definition':
+                  f'mean |err|/|true| * 100 over |true| >= {REL_FLOOR_DEG} deg; range-normalised: '
+                  f'mean |err| / (theta range 140 deg, phi range 90 deg) * 100',
+              'accuracy': acc, 'speed': times, 'speed_note': note, 'paper_tables': {}}
+    for label, (onnx_net, _) in nets.items():
+        tables = paper_tables(geom, onnx_net, fsolve)
+        print_tables(label, tables)
+        report['paper_tables'][label] = tables
+    report['elapsed_s'] = time.perf_counter() - start
     print(f'\n(elapsed {report["elapsed_s"]:.1f} s)')
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

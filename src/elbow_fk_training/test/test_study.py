@@ -96,3 +96,23 @@ def test_table3_places_the_model_among_the_study_seeds(tmp_path, capsys):
     assert 'min 0.229, median 0.300, max 0.400 deg' in text
     assert '0.229 deg: rank 1 of 3' in text
     assert '2 of 3' in text  # within the paper's 0.35 deg
+
+
+# -------------------------------------------------------------- the FK benchmark's figures
+
+def test_fk_benchmark_judges_every_method_on_the_same_poses(tmp_path):
+    from elbow_fk_training import fk_benchmark
+
+    out = tmp_path / 'bench.json'
+    assert fk_benchmark.main(['--random', '300', '--single', '20', '--batch', '20', '--repeats', '2',
+                              '--json', str(out)]) == 0
+    report = json.loads(out.read_text())
+    n = 12831 + report['accuracy'][fk_benchmark.FSOLVE]['random off-grid (300)']['n']
+    assert report['n_poses'] == n
+    for method, res in report['accuracy'].items():
+        assert res['all']['n'] == n and res['all']['refused'] == 0, method
+    acc = {m: r['all']['max_abs_deg'] for m, r in report['accuracy'].items()}
+    assert acc[fk_benchmark.FSOLVE] < 1e-5 and acc['exact Newton (forward_kinematics)'] < 1e-9
+    assert acc['fk_cascade30_zscore: network (onnxruntime)'] == pytest.approx(0.229, abs=5e-4)
+    assert acc['fk_cascade30_zscore: fk_node solver (refinement_steps 1)'] < 0.002
+    assert set(report['speed']) == set(report['accuracy'])
