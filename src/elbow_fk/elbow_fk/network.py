@@ -77,7 +77,7 @@ class OnnxForwardKinematics:
     """Neural FK with onnxruntime: ``fk(lengths) -> angles`` (theta, phi) [rad].
 
     ``lengths`` (2,) returns (2,); (N, 2) returns (N, 2); always a new float64 array.
-    (2,) and (1, 2) take the single-pose path (about 7 us on this machine, idle).
+    (2,) and (1, 2) take the single-pose path (about 6 us here: fk_decisions).
     One InferenceSession, ``threads`` intra/inter-op threads, sequential execution.
     The single-pose path reuses bound input/output buffers (no per-call allocation
     inside onnxruntime). Inputs are not range-checked: outside ``input_range`` the

@@ -310,3 +310,15 @@ def test_refinement_steps_0_needs_a_looser_ik_tolerance(net):
     with pytest.raises(network.ModelError, match=r'refinement_steps 0 and ik_tolerance_m 2e-05 the '
                                                  r'solver refuses .* residual 52\.0 um'):
         FkSolver(GEOM, net, {**SHIPPED, 'refinement_steps': 0})
+
+
+def test_from_the_network_the_guarded_step_is_the_plain_newton_step(solvers, net):
+    poses = kin.workspace_grid(GEOM)
+    lengths = kin.inverse_kinematics(GEOM, poses[:, 0], poses[:, 1])
+    plain = kin.newton_step(GEOM, lengths, net(lengths))
+    t0, t1, p0, p1 = solvers[1].box
+    inside = (plain[:, 0] >= t0) & (plain[:, 0] <= t1) & (plain[:, 1] >= p0) & (plain[:, 1] <= p1)
+    assert np.count_nonzero(inside) > 0.99 * len(poses)
+    ok, angles, _ = published(solvers[1], lengths[inside])
+    assert np.all(ok)
+    np.testing.assert_allclose(angles, plain[inside], rtol=0, atol=1e-13)

@@ -231,6 +231,48 @@ def measure_solver(solver, lengths: np.ndarray) -> list[dict]:
             for label, _, _ in stages]
 
 
+# ------------------------------------------------------------------------- the IK check
+
+def measure_box_sweep(geom, net, step_m: float = 0.5e-3) -> list[dict]:
+    """The old admission's per-piston box (the workspace's length range +- 0.5 mm) on a grid:
+    for each refinement_steps, how many pairs no pose of the joint ranges produces were
+    published, how far (the published pose's IK residual) and how far outside the joint
+    ranges' image the furthest published one lay. (The widened ranges, the hinge
+    overtravel, reach up to 0.44 mm outside that image: pairs there are real poses.)"""
+    from scipy.spatial import cKDTree
+
+    from elbow_common.params import defaults
+    from elbow_fk.fk_solver import FkSolver, fk_params
+    from elbow_fk.reachable import ReachableSet, boundary_poses
+
+    reach = kin.check_workspace(geom)
+    lo, hi = float(reach['length_min'].min()) - 5e-4, float(reach['length_max'].max()) + 5e-4
+    axis = np.arange(lo, hi + 1e-12, step_m)
+    lengths = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
+    ring = boundary_poses(geom, 0.0, max_edge_m=2e-6)
+    distance = cKDTree(kin.inverse_kinematics(geom, ring[:, 0], ring[:, 1])).query(lengths)[0]
+    outside = ~ReachableSet(geom, 0.0, 0.0).contains_many(lengths, 0.0)
+    rows = []
+    for steps, tolerance in ((0, 5.5e-5), (1, None), (2, None), (3, None)):
+        params = defaults(fk_params())
+        params['refinement_steps'] = steps
+        if tolerance is not None:
+            params['ik_tolerance_m'] = tolerance  # what the network alone needs to start
+        solver = FkSolver(geom, net, params)
+        published, worst_residual, furthest = 0, 0.0, 0.0
+        for (l1, l2), d in zip(lengths[outside].tolist(), distance[outside].tolist()):
+            theta, phi, reason = solver.solve(l1, l2)
+            if reason is None:
+                published += 1
+                worst_residual = max(worst_residual, solver.residual(l1, l2, theta, phi))
+                furthest = max(furthest, d)
+        rows.append({'refinement_steps': steps, 'ik_tolerance_m': solver.tolerance,
+                     'pairs': len(lengths), 'outside_joint_ranges_image': int(outside.sum()),
+                     'published': published, 'worst_residual_m': worst_residual,
+                     'furthest_published_m': furthest})
+    return rows
+
+
 # ------------------------------------------------------------------------------- main
 
 def main(argv=None) -> int:
@@ -276,6 +318,16 @@ def main(argv=None) -> int:
     print('  after a gap: fraction of 5-degree-grid poses whose warm start from a pose that far off passes the IK check')
     for r in report['gap']:
         print(f'    {r["jump_deg"]:6.2f} deg off, {r["steps"]} step(s): {r["passed_fraction"]:.3f}')
+
+    report['box_sweep'] = measure_box_sweep(geom, solver.network)
+    r0 = report['box_sweep'][0]
+    print(f'\n== the IK check: a 0.5 mm grid over the old per-piston box ({r0["pairs"]} pairs, '
+          f'{r0["outside_joint_ranges_image"]} of them outside the joint ranges\' IK image)')
+    for r in report['box_sweep']:
+        print(f'  refinement_steps {r["refinement_steps"]} (ik_tolerance_m {r["ik_tolerance_m"]:g}): '
+              f'{r["published"]} published (hinge overtravel), worst residual '
+              f'{r["worst_residual_m"] * 1e6:.1f} um, furthest {r["furthest_published_m"] * 1e3:.3f} mm '
+              f'outside the joint ranges\' image')
 
     report['networks'] = measure_networks(geom, args.model, lengths)
     print('\n== 2./3. the network per single pose (median) and on the 1-degree grid')
