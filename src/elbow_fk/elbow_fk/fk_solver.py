@@ -73,25 +73,28 @@ class FkSolver:
         self.network = network
         self.params = params
         self.kinematics = kinematics.ScalarKinematics(geometry)
-        self.reachable: ReachableSet | None = None
-        self._max_margin = float(params['ik_tolerance_m'])  # tighten-only: the largest ever
+        # built once, for the start-up tolerances: at run time both may only be tightened
+        widen, margin = float(params['angle_tolerance_rad']), float(params['ik_tolerance_m'])
+        check_geometry(geometry, widen)
+        self.reachable = ReachableSet(geometry, widen, margin)
         self.configure()
         self.self_test = self_test(self, params['self_test_max_error_rad'])
 
     def configure(self) -> None:
-        """Take the current ``params`` (the reachable set is rebuilt if the angle
-        tolerance changed, ~50 ms)."""
+        """Take the current ``params``. A tightened ``ik_tolerance_m`` applies to admission
+        and the IK check at once; a tightened ``angle_tolerance_rad`` to the box the poses
+        are kept in, so the IK check refuses (``ik_mismatch``) what lies between the new
+        ranges' image and the start-up one, which admission keeps (rebuilding it would
+        stall the node for ~50 ms). Loosening either is refused (ValueError)."""
         params = self.params
         widen = float(params['angle_tolerance_rad'])
         margin = float(params['ik_tolerance_m'])
-        if margin > self._max_margin:
-            raise ValueError(f'ik_tolerance_m {margin} exceeds its start-up value '
-                             f'{self._max_margin}: it is tighten-only')
-        if self.reachable is None or self.reachable.widen_rad != widen:
-            check_geometry(self.geometry, widen)
-            self.reachable = ReachableSet(self.geometry, widen, self._max_margin)
-            (t_lo, t_hi), (p_lo, p_hi) = self.geometry.theta_limits, self.geometry.phi_limits
-            self.box = (t_lo - widen, t_hi + widen, p_lo - widen, p_hi + widen)
+        if margin > self.reachable.max_margin_m or widen > self.reachable.widen_rad:
+            raise ValueError(f'ik_tolerance_m {margin:g} and angle_tolerance_rad {widen:g} may not '
+                             f'exceed their start-up values {self.reachable.max_margin_m:g}, '
+                             f'{self.reachable.widen_rad:g}: they are tighten-only')
+        (t_lo, t_hi), (p_lo, p_hi) = self.geometry.theta_limits, self.geometry.phi_limits
+        self.box = (t_lo - widen, t_hi + widen, p_lo - widen, p_hi + widen)
         self.steps = int(params['refinement_steps'])
         self.tolerance = margin
         self._contains = self.reachable.contains
@@ -117,7 +120,7 @@ class FkSolver:
         return max(abs(f1 - l1), abs(f2 - l2))
 
 
-_checked_geometries: set[tuple[str, float]] = set()
+_checked_widening: dict[str, float] = {}  # geometry -> the widest ranges found one-to-one
 
 
 def check_geometry(geometry: kinematics.Geometry, widen_rad: float) -> None:
@@ -125,15 +128,15 @@ def check_geometry(geometry: kinematics.Geometry, widen_rad: float) -> None:
     ``widen_rad`` (so each length pair of the reachable set has one pose). Remembers what
     it has checked: fk_node calls it before loading the model (a bad geometry is the first
     thing to report), the solver again when it builds its reachable set."""
-    key = (json.dumps(geometry.to_dict()), float(widen_rad))
-    if key in _checked_geometries:
+    key = json.dumps(geometry.to_dict())
+    if _checked_widening.get(key, -1.0) >= widen_rad:
         return
     (t_lo, t_hi), (p_lo, p_hi) = geometry.theta_limits, geometry.phi_limits
     kinematics.check_workspace(kinematics.Geometry(
         geometry.platform_points, geometry.base_points, geometry.rest_length,
         (t_lo - widen_rad, t_hi + widen_rad), (p_lo - widen_rad, p_hi + widen_rad),
         source=geometry.source))
-    _checked_geometries.add(key)
+    _checked_widening[key] = float(widen_rad)
 
 
 def self_test_poses(geom: kinematics.Geometry) -> dict[str, np.ndarray]:

@@ -262,15 +262,34 @@ def test_tightened_tolerances_apply_at_once(net):
     assert solver.solve(*corner.tolist())[2] is None
     params['angle_tolerance_rad'] = 0.2 * DEG  # the pose is now past the joints' travel
     solver.configure()
-    assert solver.solve(*corner.tolist())[2] == 'outside_workspace'
+    theta, phi, reason = solver.solve(*corner.tolist())
+    assert reason == 'ik_mismatch'  # admission keeps the start-up set; the IK check refuses it
+    ok, angles, _ = published(solver, kin.inverse_kinematics(GEOM, *_edge_poses(0.2 * DEG).T))
+    assert np.all(ok)  # the new limits themselves still published
+    assert np.all(angles[:, 1] >= GEOM.phi_limits[0] - 0.2 * DEG)
     just_out = kin.inverse_kinematics(GEOM, 0.0, -0.2 * DEG - 0.01 * DEG)  # ~5 um beyond
     assert solver.solve(*just_out.tolist())[2] is None
     params['ik_tolerance_m'] = 1e-6
     solver.configure()
-    assert solver.solve(*just_out.tolist())[2] == 'outside_workspace'
-    params['ik_tolerance_m'] = 2 * TOL
-    with pytest.raises(ValueError, match='tighten-only'):
-        solver.configure()
+    assert solver.solve(*just_out.tolist())[2] == 'ik_mismatch'
+    far_out = kin.inverse_kinematics(GEOM, 0.0, -WIDEN - 0.01 * DEG)  # beyond the start-up set too
+    assert solver.solve(*far_out.tolist())[2] == 'outside_workspace'
+    for loosened in ({'ik_tolerance_m': 2 * TOL}, {'angle_tolerance_rad': 2 * WIDEN}):
+        solver.params = {**params, **loosened}
+        with pytest.raises(ValueError, match='tighten-only'):
+            solver.configure()
+
+
+@pytest.mark.parametrize('steps', [0, 1])
+def test_tightened_angle_tolerance_refuses_everything_beyond_the_new_ranges(net, oracle, steps):
+    params = {**SHIPPED, **SETTINGS[steps]}
+    solver = FkSolver(GEOM, net, params)
+    params['angle_tolerance_rad'] = 0.2 * DEG
+    solver.configure()
+    tight = ReachOracle(GEOM, 0.2 * DEG)
+    points, outside = _points_outside(tight, tight, solver.tolerance * math.sqrt(2) + 3e-6)
+    ok, _, reasons = published(solver, points[outside > solver.tolerance * math.sqrt(2) + 1e-6])
+    assert not np.any(ok) and set(reasons) <= {'ik_mismatch', 'outside_workspace'}
 
 
 # ----------------------------------------------------------------- start-up self-test

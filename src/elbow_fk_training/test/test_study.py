@@ -116,3 +116,57 @@ def test_fk_benchmark_judges_every_method_on_the_same_poses(tmp_path):
     assert acc['fk_cascade30_zscore: network (onnxruntime)'] == pytest.approx(0.229, abs=5e-4)
     assert acc['fk_cascade30_zscore: fk_node solver (refinement_steps 1)'] < 0.002
     assert set(report['speed']) == set(report['accuracy'])
+
+
+# -------------------------------------------------------------- measure, then decide
+
+@pytest.fixture(scope='module')
+def shipped_solver(geom):
+    from elbow_common.params import defaults
+    from elbow_fk import network
+    from elbow_fk.fk_solver import FkSolver, fk_params
+
+    return FkSolver(geom, network.OnnxForwardKinematics(geometry=geom), defaults(fk_params()))
+
+
+def test_warm_start_follows_a_trajectory_with_the_network_once(geom, shipped_solver):
+    import numpy as np
+
+    from elbow_fk import kinematics as kin
+    from elbow_fk_training import fk_decisions
+
+    poses = fk_decisions.trajectories(geom, seconds=1.0)['full-speed sweep']
+    lengths = fk_decisions.sensed(geom, poses, np.random.default_rng(0))
+    exact = kin.forward_kinematics(geom, lengths, workspace_tol=shipped_solver.reachable.widen_rad)
+    for steps, bound in ((1, 0.01), (2, 1e-5)):
+        angles, refused, calls = fk_decisions.warm_start(shipped_solver, lengths, steps)
+        assert refused == 0 and calls == 1
+        assert np.degrees(np.abs(angles - exact)).max() < bound
+
+
+def test_the_box_sweep_publishes_only_hinge_overtravel(geom, shipped_solver):
+    from elbow_fk_training import fk_decisions
+
+    rows = fk_decisions.measure_box_sweep(geom, shipped_solver.network, step_m=2e-3)
+    assert [r['refinement_steps'] for r in rows] == [0, 1, 2, 3]
+    for r in rows:
+        assert r['outside_joint_ranges_image'] > 500
+        assert r['worst_residual_m'] <= r['ik_tolerance_m']
+        assert r['furthest_published_m'] < 0.44e-3 + r['ik_tolerance_m']
+
+
+def test_the_float32_graph_keeps_the_contract(geom):
+    import numpy as np
+
+    from elbow_fk import kinematics as kin
+    from elbow_fk import network
+    from elbow_fk_training import fk_decisions
+
+    session = fk_decisions.BoundSession(fk_decisions.float32_graph(network.DEFAULT_MODEL))
+    poses = kin.workspace_grid(geom, np.radians(5.0))
+    lengths = kin.inverse_kinematics(geom, poses[:, 0], poses[:, 1])
+    out = session(lengths)
+    assert out.dtype == np.float64 and out.shape == lengths.shape
+    reference = network.OnnxForwardKinematics()(lengths)
+    assert 0 < np.abs(out - reference).max() < np.radians(1e-3)  # float32 rounding, no more
+    assert session.pose(*lengths[7].tolist()) == pytest.approx(tuple(out[7]), abs=1e-12)
