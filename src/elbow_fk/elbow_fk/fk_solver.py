@@ -40,8 +40,9 @@ def fk_params() -> list[Param]:
         Param('geometry_file', '', 'mechanism geometry YAML; empty = the shipped one; the model '
               'must have been trained for it', read_only=True),
         Param('refinement_steps', 1, 'exact Newton steps after the network, each kept only if it '
-              'lowers the IK residual: 0 = the network alone (the paper; worst error 0.23 deg on '
-              'the 1-degree grid), 1 = 0.0017 deg; start-up only: the self-test vouches for it',
+              'lowers the IK residual: 1 = 0.0017 deg worst; 0 = the network alone (the paper; '
+              '0.23 deg), which reproduces the lengths only to 52 um: it needs ik_tolerance_m >= '
+              '5.5e-5 to pass the self-test; start-up only: the self-test vouches for it',
               (0, 3), read_only=True),
         Param('ik_tolerance_m', 2.0e-5, 'the published pose\'s IK reproduces the input lengths '
               'within this, per piston [m]; lengths further than this from every reachable pose '

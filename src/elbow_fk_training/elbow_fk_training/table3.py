@@ -7,6 +7,7 @@ the distribution of their worst errors, and where the shipped seed ranks.
 
     network_table3                                  # the shipped model
     network_table3 --study runs/study.json          # and its place among the seeds
+    network_table3 --study a.json b.json            # seeds from several studies together
 """
 
 from __future__ import annotations
@@ -59,16 +60,21 @@ def extra_rows(meta: dict) -> list[tuple[str, str]]:
     return rows
 
 
-def seed_rows(study: dict, seed: int, hidden: int = 30) -> list[tuple[str, str]]:
-    """The model's recipe over the study's seeds (the CF zscore column at ``hidden``)."""
+def recipe_runs(study: dict, hidden: int = 30) -> list[dict]:
+    """The runs of the study's cascade zscore column at ``hidden`` neurons ([] if none)."""
     columns = [(c['type'], c['preprocess']) for c in study['columns']]
     table = study['tables'].get(str(hidden))
     if table is None or ('cascade', 'zscore') not in columns:
-        return [('seeds', f'the study has no cascade zscore {hidden}-neuron column')]
-    runs = table['runs'][columns.index(('cascade', 'zscore'))]
-    if not runs:
-        return [('seeds', 'the study has no runs in that column yet')]
-    errors = {r['seed']: r['grid_max_error_deg'] for r in runs}
+        return []
+    return table['runs'][columns.index(('cascade', 'zscore'))]
+
+
+def seed_rows(studies: list[dict], seed: int, hidden: int = 30) -> list[tuple[str, str]]:
+    """The model's recipe over the seeds of one or more studies (their CF zscore column at
+    ``hidden``; a seed in several studies counts once, the same training)."""
+    errors = {r['seed']: r['grid_max_error_deg'] for study in studies for r in recipe_runs(study, hidden)}
+    if not errors:
+        return [('seeds', f'no cascade zscore {hidden}-neuron runs in the study')]
     values = np.array(sorted(errors.values()))
     ranked = sorted(errors, key=errors.get)
     rows = [('seeds trained with this recipe', f'{len(errors)} ({min(errors)}-{max(errors)})'),
@@ -89,11 +95,12 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(prog='network_table3', description=__doc__.splitlines()[0])
     ap.add_argument('--model', type=Path, default=DEFAULT_MODEL, help='ONNX model (default: shipped)')
-    ap.add_argument('--study', type=Path, help='a network_study JSON: place the model among its seeds')
+    ap.add_argument('--study', type=Path, nargs='+', default=[],
+                    help='network_study JSON file(s): place the model among their seeds')
     args = ap.parse_args(argv)
     try:
         meta = load_metadata(args.model)
-        study = json.loads(args.study.read_text()) if args.study else None
+        studies = [json.loads(path.read_text()) for path in args.study]
         rows = table3_rows(meta)
         extra = extra_rows(meta)
     except (ModelError, OSError, json.JSONDecodeError, KeyError) as exc:
@@ -108,9 +115,9 @@ def main(argv=None) -> int:
     print()
     for label, value in extra:
         print(f'{label:{width}}{value}')
-    if study is not None:
+    if studies:
         print()
-        for label, value in seed_rows(study, meta['training']['seed'], meta['architecture']['hidden']):
+        for label, value in seed_rows(studies, meta['training']['seed'], meta['architecture']['hidden']):
             print(f'{label:{width}}{value}')
     return 0
 

@@ -96,6 +96,13 @@ def test_table3_places_the_model_among_the_study_seeds(tmp_path, capsys):
     assert 'min 0.229, median 0.300, max 0.400 deg' in text
     assert '0.229 deg: rank 1 of 3' in text
     assert '2 of 3' in text  # within the paper's 0.35 deg
+    more = {'columns': record['columns'], 'tables': {'30': {'runs': [[
+        {'seed': 6, 'grid_max_error_deg': 0.3}, {'seed': 7, 'grid_max_error_deg': 0.5}]]}}}
+    other = tmp_path / 'more.json'
+    other.write_text(json.dumps(more))
+    assert table3.main(['--study', str(path), str(other)]) == 0
+    text = capsys.readouterr().out
+    assert '4 (4-7)' in text and 'rank 1 of 4' in text  # seed 6 counted once
 
 
 # -------------------------------------------------------------- the FK benchmark's figures
