@@ -36,8 +36,9 @@ TYPES = ('feedforward', 'cascade')
 PREPROCESS = ('none', 'zscore', 'mapminmax')
 DTYPE = torch.float64
 OPSET = 17
-# Seed of the shipped fk_cascade30_zscore model: of seeds 0-19 trained with the paper's
-# protocol (runs/study.json, Table 2 column 4) it had the lowest grid max error.
+# Seed of the shipped fk_cascade30_zscore model: of seeds 0-19 of this recipe (network_study
+# --hidden 30 --columns cascade:zscore) it has the lowest worst error on the 1-degree grid,
+# 0.229 deg (median 0.416, max 0.652 deg; docs/forward_kinematics.md).
 SHIPPED_SEED = 5
 
 
