@@ -19,6 +19,7 @@ from elbow_common.names import BASE_FRAME
 from elbow_common.node_main import ElbowNode, run
 from elbow_common.params import Param
 from elbow_common.qos import STATE_DEPTH, qos_params, stream_qos
+from elbow_common.stamps import Decimator, split_ns
 from elbow_common.wire import Encoder, MalformedMessage, decode
 from elbow_control.supervisor import MODE_NAMES, ControllerSupervisor, Cycle, controller_params
 from elbow_fk import kinematics
@@ -26,27 +27,35 @@ from elbow_fk import kinematics
 
 def node_params() -> list[Param]:
     return controller_params() + qos_params() + diagnostics_params() + [
-        Param('state_every_n', 1, 'publish controller_state every n-th cycle (and at every '
-              'change of mode)', (1, 1000)),
+        Param('state_rate_hz', 100.0, 'controller_state is published at this rate (the first '
+              'cycle of each 1/rate interval of sample stamps) and at every change of mode [Hz]; '
+              '0 = every cycle. At 1 kHz its construction and publication cost more than the '
+              'control work itself (docs/performance.md)', (0.0, 10000.0)),
     ]
 
 
 class ControllerNode(ElbowNode):
+    """``clock``: the supervisor's clock (stamps and timeouts; default: the node's ROS
+    clock and the OS monotonic clock; tests pass a FakeClock)."""
+
     node_name = 'controller_node'
 
-    def __init__(self, *, standalone: bool = True, **node_options):
+    def __init__(self, *, standalone: bool = True, clock=None, **node_options):
         super().__init__(self.node_name, node_params(), standalone=standalone, **node_options)
+        if clock is not None:
+            self.clock = clock
         p = self.params
         geometry = kinematics.Geometry.from_yaml(p['geometry_file'] or None)
         kinematics.check_workspace(geometry)
         self.supervisor = ControllerSupervisor(
             p, geometry, self.clock, lambda topic: publishers_on(self, topic),
             Topics.MEASURED_ANGLES, Topics.REFERENCE_ANGLES)
-        p.on_change(lambda name, old, new: self.supervisor.parameters_changed([name]))
+        p.on_change(self._parameter_changed)
         self._encoder = Encoder(BASE_FRAME)
         self._state = ControllerState()
         self._state.header.frame_id = BASE_FRAME
-        self._cycles = 0
+        self._state_due = Decimator(p['state_rate_hz'])
+        self.received = {'measurements': 0, 'references': 0}  # samples, valid or not
 
         qos = stream_qos(p['qos_reliability'])
         self._duty_pub = self.create_publisher(DutyCycles, Topics.DUTY_CYCLES, qos)
@@ -57,32 +66,49 @@ class ControllerNode(ElbowNode):
                               STATE_DEPTH, raw=True)
         self.create_service(Trigger, '~/emergency_stop', self._on_estop)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_timer(p['measurement_timeout_s'] / 5.0, self._watchdog)
+        self._watchdog_timer = self.create_timer(self.watchdog_period_s, self._watchdog)
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
         sup = self.supervisor
         self.diagnostics.values.update(
             mode=lambda: MODE_NAMES[sup.mode], resuming=lambda: sup.resume.joining,
+            received=self.received,
             reference_held_outside_limits=lambda: sup.extrapolator.held_outside_limits,
             parameter_changes=lambda: p.changes, last_parameter_change=lambda: p.last_change)
         self.diagnostics.on_report.append(self._refresh)
         self._report()
 
+    @property
+    def watchdog_period_s(self) -> float:
+        """The watchdog's period: a fifth of measurement_timeout_s (followed at run time)."""
+        return self.params['measurement_timeout_s'] / 5.0
+
+    def _parameter_changed(self, name, old, new):
+        self.supervisor.parameters_changed([name])
+        if name == 'measurement_timeout_s':  # a tightened timeout is checked as often
+            self._watchdog_timer.timer_period_ns = round(self.watchdog_period_s * 1e9)
+        elif name == 'state_rate_hz':
+            self._state_due.set_rate(new)
+
     # ---------------------------------------------------------------- inputs
-    def _on_reference(self, data: bytes, source: bytes):
+    def _on_reference(self, data: bytes, source: bytes, sequence: int | None):
+        self.received['references'] += 1
         try:
             msg = decode(data)
         except MalformedMessage as exc:
             return self._reject('malformed', str(exc))
-        reason = self.supervisor.on_reference(source, msg.sec, msg.nanosec, msg.first, msg.second)
+        reason = self.supervisor.on_reference(source, msg.sec, msg.nanosec, msg.first, msg.second,
+                                              sequence)
         if reason:
             self._reject(reason, f'reference theta={msg.first!r} phi={msg.second!r} rad')
 
-    def _on_measurement(self, data: bytes, source: bytes):
+    def _on_measurement(self, data: bytes, source: bytes, sequence: int | None):
+        self.received['measurements'] += 1
         try:
             msg = decode(data)
         except MalformedMessage as exc:
             return self._reject('malformed', str(exc))
-        result = self.supervisor.on_measurement(source, msg.sec, msg.nanosec, msg.first, msg.second)
+        result = self.supervisor.on_measurement(source, msg.sec, msg.nanosec, msg.first, msg.second,
+                                                sequence)
         if isinstance(result, str):
             return self._reject(result, f'measured theta={msg.first!r} phi={msg.second!r} rad')
         self._publish(result)
@@ -98,8 +124,7 @@ class ControllerNode(ElbowNode):
             return self._report()
         f1, f2 = cycle.duty
         self._duty_pub.publish(self._encoder.encode(cycle.sec, cycle.nanosec, f1, f2))
-        self._cycles += 1
-        if cycle.mode_changed or self._cycles % self.params['state_every_n'] == 0:
+        if self._state_due.due(cycle.sec, cycle.nanosec) or cycle.mode_changed:
             self._state_pub.publish(self._fill_state(cycle))
         self._report()
 
@@ -147,13 +172,13 @@ class ControllerNode(ElbowNode):
 
     def _on_reset(self, request, response):
         response.success, response.message = self.supervisor.reset()
-        self._report()
+        self._watchdog()  # the WAITING cycle of a release, published at once
         return response
 
     def close(self):
         """Last words: valves closed (if this never arrives, the plant's command timeout
         closes them)."""
-        sec, nanosec = divmod(self.clock.stamp_now_ns(), 1_000_000_000)
+        sec, nanosec = split_ns(round(self.clock.stamp_now() * 1e9))
         self._duty_pub.publish(self._encoder.encode(sec, nanosec, 0.0, 0.0))
 
 
