@@ -19,6 +19,7 @@
   <test_depend>python3-scipy</test_depend>
   <test_depend>python3-sympy</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>diagnostic_msgs</test_depend>
   <!-- onnx has no rosdep key (rosdistro rosdep/python.yaml, Dec 2026): it comes from
        requirements.txt, pinned; a key here would make `rosdep install` fail -->
 

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>elbow_fk</exec_depend>
+  <exec_depend>elbow_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-torch</exec_depend>
@@ -16,6 +17,7 @@
   <exec_depend>python3-onnxruntime-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-yaml</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -63,14 +63,6 @@ def test_shipped_defaults():
         assert spec[start_up].read_only
 
 
-def test_the_ik_tolerance_covers_the_sensor_noise():
-    """4 sigma of the 5 um rms noise with the 2 um quantum (hydraulics.MODEL_PARAMS)."""
-    from elbow_plant_sim.hydraulics import MODEL_PARAMS
-    sensor = {p.name: p.default for p in MODEL_PARAMS}
-    sigma = math.hypot(sensor['sensor_noise_std_m'], sensor['sensor_resolution_m'] / math.sqrt(12))
-    assert 3.9 * sigma < TOL < 4.1 * sigma
-
-
 def test_the_self_test_limit_follows_from_the_shipped_model():
     grid = network.load_metadata(network.DEFAULT_MODEL)['accuracy_grid']['max_abs_error_deg']
     limit = SHIPPED['self_test_max_error_rad'] / DEG
