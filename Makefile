@@ -6,7 +6,8 @@
 #   make test-unit      unit and in-process node tests
 #   make test-graph     real node processes over DDS: faults, rogues, deployments (behaviour)
 #   make test-timing    rates, latencies, detection times against thresholds (a quiet machine)
-#   make bench          the 1 kHz benchmark (elbow bench); make study: the paper's Tables 1-3
+#   make bench          the 1 kHz benchmark (elbow bench)
+#   make study          the paper's Tables 1-3 (BUDGET=300 for a 5-minute run); make table3
 #
 # ROS_DISTRO=jazzy selects the Jazzy (LTS) stack from requirements-jazzy.txt, in its own
 # .venv-jazzy, build-jazzy and install-jazzy; the default is Kilted (requirements.txt).
@@ -79,6 +80,14 @@ test-timing: setup
 
 bench: setup
 	$(ENV) elbow bench $(ARGS)
+
+# the paper's Tables 1-2 over seeds (BUDGET=300: ~5 min of rounds on a quiet machine), then Table 3
+study: setup
+	$(ENV) network_study --out runs/study.json $(if $(BUDGET),--budget $(BUDGET)) $(ARGS)
+	$(ENV) network_table3 --study runs/study.json
+
+table3: setup
+	$(ENV) network_table3 $(if $(wildcard runs/study.json),--study runs/study.json) $(ARGS)
 
 clean:
 	rm -rf build$(SUFFIX) install$(SUFFIX) log$(SUFFIX) $(STAMPS)

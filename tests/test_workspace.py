@@ -17,7 +17,8 @@ INSTALL = ROOT / f'install{SUFFIX}'
 FIXTURES = Path(__file__).resolve().parent / 'fixtures'
 EXECUTABLES = {
     'elbow_fk': ['fk_node'],
-    'elbow_fk_training': ['train_network', 'network_study', 'fk_benchmark'],
+    'elbow_fk_training': ['train_network', 'network_study', 'network_table3', 'fk_benchmark',
+                          'fk_decisions'],
     'elbow_control': ['reference_node', 'controller_node'],
     'elbow_plant_sim': ['plant_sim_node'],
     'elbow_bringup': ['elbow_container'],

@@ -1,7 +1,7 @@
 """Offline closed loop: plant -> neural FK -> dual PID -> plant, in one process. No ROS, no DDS.
 
 The very same core classes as the ROS graph (``HydraulicPlant`` as in plant_sim_node,
-``OnnxForwardKinematics`` (+ optional ``newton_step`` refinement) as in fk_node,
+``FkSolver`` over ``OnnxForwardKinematics`` as in fk_node,
 ``ElbowController`` as in controller_node, the reference ``Profile`` as in reference_node),
 with the same declared parameters, stepped at the control period (1 kHz) in simulated
 time: deterministic for a given seed and faster than real time.
@@ -9,9 +9,10 @@ time: deterministic for a given seed and faster than real time.
 One cycle k, at t_k = k * control_period (k = 0 .. N-1, the last sample at ``duration``):
 
 1. the plant publishes a measured length sample ``plant.measure(rng)`` (noise, quantisation);
-2. the FK network turns it into angles (then ``refinement_steps`` exact Newton steps); a
-   non-finite answer is dropped, as fk_node drops it: the controller does not run that
-   cycle and the last duty stays applied (the next update then sees the longer dt);
+2. fk_node's solver turns it into angles (the network, ``refinement_steps`` guarded Newton
+   steps, the exact IK check); a sample it refuses is dropped, as fk_node drops it: the
+   controller does not run that cycle and the last duty stays applied (the next update
+   then sees the longer dt);
 3. ``ElbowController.update(profile(t_k), angles, dt)`` gives the duty f(t_k);
 4. the plant is stepped over [t_k, t_k+1] with the duty computed ``latency_cycles`` cycles
    earlier (zero, valves closed, before the first one). latency_cycles = 0 is the graph
@@ -193,7 +194,8 @@ def run_offline(profile=None, duration: float | None = None, control_period: flo
                 plant_params=None, gains=None, refinement_steps: int | None = None, seed: int = 42,
                 latency_cycles: int = 0, fk: str = 'onnx', *, geometry=None, model_path=None,
                 reference_rate_hz: float | None = None,
-                reference_extrapolation_s: float | None = None) -> OfflineResult:
+                reference_extrapolation_s: float | None = None,
+                fk_parameters: dict | None = None) -> OfflineResult:
     """Run the closed loop offline (see the module docstring for the cycle).
 
     profile: a ``references.Profile``, a kind name ('trapezoid', 'step', ...; parameters
@@ -211,6 +213,9 @@ def run_offline(profile=None, duration: float | None = None, control_period: flo
       first-order hold (``ReferenceExtrapolator``) fills in between.
     reference_extrapolation_s: that hold's horizon (controller_node's
       reference_extrapolation_s when None; 0 = hold each sample).
+    fk_parameters: fk_node parameters for its solver (``FkSolver``: admission, refinement,
+      IK check), over their declared defaults; a sample the solver refuses is dropped, as
+      fk_node drops it (e.g. ``refinement_steps=0`` needs ``ik_tolerance_m`` 5.5e-5).
     """
     if fk not in FK_MODES:
         raise ValueError(f'fk must be one of {FK_MODES}; got {fk!r}')
@@ -234,11 +239,14 @@ def run_offline(profile=None, duration: float | None = None, control_period: flo
     plant = HydraulicPlant(params, geom)
     controller = ElbowController(geom, gains)
     rng = np.random.default_rng(seed)
-    if fk == 'onnx':
+    if fk == 'onnx':  # fk_node's solver, as fk_node builds it
         from elbow_fk import network
+        from elbow_fk.fk_solver import FkSolver
         net = network.OnnxForwardKinematics(model_path or network.DEFAULT_MODEL, geometry=geom)
+        solver = FkSolver(geom, net, {**defaults(fk_params()), **(fk_parameters or {}),
+                                      'refinement_steps': refinement_steps})
     else:
-        net = None
+        solver = None
 
     t = np.arange(n) * control_period
     if reference_rate_hz:
@@ -270,7 +278,6 @@ def run_offline(profile=None, duration: float | None = None, control_period: flo
     last_update_k = None
     last_angles = None
     dropped = 0
-    newton = kinematics.newton_step
     started, cpu_started = time.perf_counter(), time.process_time()
     for k in range(n):
         m = plant.measure(rng)
@@ -278,13 +285,9 @@ def run_offline(profile=None, duration: float | None = None, control_period: flo
         lengths[k] = plant.lengths
         true_pose[k] = plant.pose
         at_stop[k] = plant.at_end_stop
-        if net is not None:
-            angles = net(m)
-            for _ in range(refinement_steps):
-                refined = newton(geom, m, angles)
-                if not np.all(np.isfinite(refined)):
-                    break  # keep the last finite answer
-                angles = refined
+        if solver is not None:
+            theta, phi, _ = solver.solve(float(m[0]), float(m[1]))  # refused: NaN, dropped
+            angles = np.array((theta, phi))
         else:
             try:
                 angles = kinematics.forward_kinematics(geom, m, initial=last_angles)

@@ -45,7 +45,8 @@ def tuned():
 
 @pytest.fixture(scope='module')
 def tuned_no_refinement():
-    result = run_offline(refinement_steps=0)
+    # the network alone reproduces the widened corners to 52 um: fk_node needs this tolerance
+    result = run_offline(refinement_steps=0, fk_parameters={'ik_tolerance_m': 5.5e-5})
     return result, result.summary()
 
 

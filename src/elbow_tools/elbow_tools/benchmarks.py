@@ -380,9 +380,11 @@ def run_offline_bound(duration: float, log) -> dict:
     """(a) The offline loop: the graph's core work per cycle with no DDS and no executor."""
     import numpy as np
 
+    from elbow_common.params import defaults
     from elbow_control.control_law import ElbowController
     from elbow_eval import offline_loop
     from elbow_fk import kinematics, network
+    from elbow_fk.fk_solver import FkSolver, fk_params
     from elbow_plant_sim.hydraulics import HydraulicPlant, PlantParams
 
     res = offline_loop.run_offline(duration=duration)
@@ -393,7 +395,8 @@ def run_offline_bound(duration: float, log) -> dict:
     # The same core calls, one timer per stage, for the per-cycle distribution.
     geom = kinematics.Geometry.from_yaml()
     plant = HydraulicPlant(PlantParams.defaults(), geom)
-    net = network.OnnxForwardKinematics(network.DEFAULT_MODEL, geometry=geom)
+    solver = FkSolver(geom, network.OnnxForwardKinematics(network.DEFAULT_MODEL, geometry=geom),
+                      defaults(fk_params()))  # fk_node's, as it runs it
     law = ElbowController(geom, offline_loop.shipped_gains())
     profile = offline_loop.shipped_profile()
     rng = np.random.default_rng(42)
@@ -402,15 +405,13 @@ def run_offline_bound(duration: float, log) -> dict:
     times = np.zeros((n, 5))
     cpu = np.zeros(n)
     pc, tt = time.perf_counter, time.thread_time
-    newton = kinematics.newton_step
     for k in range(n):
         c0 = tt()
         a = pc()
         m = plant.measure(rng)
         b = pc()
-        angles = net(m)
-        for _ in range(steps):
-            angles = newton(geom, m, angles)
+        theta, phi, _ = solver.solve(float(m[0]), float(m[1]))
+        angles = (theta, phi)
         c = pc()
         o = law.update(refs[k], angles, 1e-3)
         d = pc()

@@ -1,6 +1,6 @@
-"""Test session of elbow_tools: its own ROS domain, localhost discovery and the nodes' DDS
-profile (subprocesses inherit all three); a full disk and an unwritable directory for the
-recording-failure tests."""
+"""Fixtures of elbow_tools' tests: a graph that is always stopped, a full disk and an
+unwritable directory for the recording-failure tests. (Each test session's own ROS domain,
+localhost discovery and DDS profile come with elbow_common's pytest plugin.)"""
 
 import os
 import shutil
@@ -8,10 +8,6 @@ import subprocess
 import sys
 
 import pytest
-
-from elbow_common.testing import isolate_dds
-
-isolate_dds()
 
 
 @pytest.fixture

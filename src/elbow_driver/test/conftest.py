@@ -1,3 +1,0 @@
-from elbow_common.testing import isolate_dds
-
-isolate_dds()
