@@ -143,8 +143,10 @@ MODEL_PARAMS = [
     Param('sensor_resolution_m', 2.0e-6, '[m] 2 um quantum: ~15 effective bits over the 78 mm '
           'stroke; 0 = no quantisation', (0.0, 1.0e-3), read_only=True),
     # --- simulation ---
-    Param('integration_step_s', 1.0e-4, '[s] 0.1 ms fixed substep: 10 per 1 ms control period, '
-          'well below the ~2 ms acceleration time', (1.0e-6, 1.0e-3), read_only=True),
+    Param('integration_step_s', 2.0e-4, '[s] 0.2 ms fixed substep: 5 per 1 ms control period, '
+          'well below the ~2 ms acceleration time; on the paper\'s trapezoids the true pose '
+          'stays within 0.005 deg of 0.1 ms substeps, at 3/4 of the CPU (docs/performance.md)',
+          (1.0e-6, 1.0e-3), read_only=True),
     Param('initial_theta_rad', 0.0, '[rad] rest pose: neutral pronation', (-1.23, 1.23),
           read_only=True),
     Param('initial_phi_rad', 0.0, '[rad] rest pose: forearm hanging straight (full extension)',
@@ -154,6 +156,7 @@ MODEL_PARAMS = [
 # Validation kinds for the fields below.
 _POSITIVE, _NONNEG, _FINITE, _PAIR = 'positive', 'non-negative', 'finite', 'pair'
 _MAX_HINGE_MARGIN = math.radians(0.5)  # forward_kinematics' default workspace tolerance
+_NOISE_BLOCK = 512  # sensor-noise pairs drawn at once (HydraulicPlant.measure)
 _REFRESH_PERIOD_S = 1e-3  # block length: pose correction and loads at least every 1 ms
 _JACOBIAN_REFRESH_RAD = 1e-3  # re-evaluate J once the pose has moved this far (0.06 deg)
 _HINGE_PULL_S = 1e-3  # a pose found past a hinge stop is brought back onto it over ~1 ms
@@ -366,6 +369,7 @@ class HydraulicPlant:
         self.geometry = geometry if geometry is not None else Geometry.from_yaml()
         p = params
         self._h = p.integration_step_s
+        self._noise, self._noise_rng, self._noise_next = [], None, 0
         self._substeps_per_block = max(1, int(round(_REFRESH_PERIOD_S / self._h)))
         self._a_sup, self._a_inf = p.area_sup, p.area_inf
         self._p_ext, self._p_t = p.supply_pressure_pa, p.tank_pressure_pa
@@ -668,14 +672,23 @@ class HydraulicPlant:
 
     # -- sensors ----------------------------------------------------------------------
     def measure(self, rng: np.random.Generator) -> np.ndarray:
-        """Position-sensor readings (l1, l2) [m]: true lengths + Gaussian noise, quantised."""
+        """Position-sensor readings (l1, l2) [m]: true lengths + Gaussian noise, quantised.
+
+        The noise is ``rng``'s standard normals in their order, drawn 512 pairs at a time (the
+        same numbers as two per call, without numpy's per-call cost at 1 kHz)."""
         p = self.params
-        out = np.array((self._l1, self._l2))
-        if p.sensor_noise_std_m > 0.0:
-            out += rng.normal(0.0, p.sensor_noise_std_m, 2)
-        if p.sensor_resolution_m > 0.0:
-            out = np.round(out / p.sensor_resolution_m) * p.sensor_resolution_m
-        return out
+        l1, l2 = self._l1, self._l2
+        std, quantum = p.sensor_noise_std_m, p.sensor_resolution_m
+        if std > 0.0:
+            if rng is not self._noise_rng or self._noise_next >= len(self._noise):
+                self._noise = rng.standard_normal((_NOISE_BLOCK, 2)).tolist()
+                self._noise_rng, self._noise_next = rng, 0
+            z1, z2 = self._noise[self._noise_next]
+            self._noise_next += 1
+            l1, l2 = l1 + std * z1, l2 + std * z2
+        if quantum > 0.0:  # round half to even, as numpy does
+            l1, l2 = round(l1 / quantum) * quantum, round(l2 / quantum) * quantum
+        return np.array((l1, l2))
 
     # -- state ------------------------------------------------------------------------
     @property

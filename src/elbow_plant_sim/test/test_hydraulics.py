@@ -64,7 +64,7 @@ def test_shipped_values_are_prosthesis_sized(params, geom):
     assert 0.010 <= params.bore_diameter_m <= 0.012 and 0.004 <= params.rod_diameter_m <= 0.006
     ext, ret = params.no_load_speeds()
     assert 0.050 <= ext <= 0.100 and 0.050 <= ret <= 0.100
-    assert params.integration_step_s <= 1e-4
+    assert params.integration_step_s <= 2e-4  # 10 substeps or more in the ~2 ms acceleration
     # strokes a bit beyond the workspace's IK range, on both sides
     poses = np.radians([[t, p] for t in range(-70, 71, 5) for p in range(0, 91, 5)])
     lengths = inverse_kinematics(geom, poses[:, 0], poses[:, 1])
@@ -247,7 +247,7 @@ def test_acceleration_is_pressure_limited_and_speed_valve_limited(params, geom):
     plant = HydraulicPlant(no_load(params), geom)
     plant.reset(MID)
     ext, _ = params.no_load_speeds()
-    plant.step((1.0, 1.0), 1e-4)
+    plant.step((1.0, 1.0), params.integration_step_s)
     assert 0.0 < plant.velocities[0] < 0.5 * ext  # inertia: not there in one substep
     history = [plant.velocities[0] for _ in range(30) if plant.step((1.0, 1.0), 1e-3) is None]
     assert max(history) <= ext * (1 + 1e-9)  # never faster than the valve flow allows
@@ -255,7 +255,7 @@ def test_acceleration_is_pressure_limited_and_speed_valve_limited(params, geom):
     # halving the duty halves the flow at once: never above the new valve limit
     cap = (0.5 * params.valve_flow_coefficient / params.area_sup
            * math.sqrt(params.supply_pressure_pa - params.tank_pressure_pa))
-    plant.step((0.5, 0.5), 1e-4)
+    plant.step((0.5, 0.5), params.integration_step_s)
     assert 0.45 * ext < plant.velocities[0] <= cap * (1 + 1e-12)
 
 
@@ -452,3 +452,17 @@ def test_reset_accepts_its_own_pose_at_a_stop(params, geom):
     assert plant.pose == pytest.approx(pose, abs=HINGE_TOL)
     with pytest.raises(ValueError, match='hinge'):
         plant.reset((pose[0] + 0.01, pose[1]))
+
+
+def test_sensor_noise_is_the_generators_normals_in_order(params, geom):
+    """Drawn in blocks for speed, the readings are what two normals per call would give
+    (a seed reproduces a run), across block boundaries and a change of generator."""
+    plant = HydraulicPlant(params, geom)
+    plant.reset(MID)
+    quantum, std = params.sensor_resolution_m, params.sensor_noise_std_m
+    true = np.array(plant.lengths)
+    for seed in (1, 2):
+        rng, same = np.random.default_rng(seed), np.random.default_rng(seed)
+        for _ in range(1100):  # more than two blocks
+            expected = np.round((true + same.normal(0.0, std, 2)) / quantum) * quantum
+            assert np.array_equal(plant.measure(rng), expected)
