@@ -26,7 +26,7 @@ Per graph configuration, measured over the window [warm-up end, warm-up end + du
                      WORST window p99 (an upper bound of the whole-run p99)
   fk processing      fk_node diagnostics processing_* (perf_counter around its callback), same windows
   CPU                per process, (utime + stime) from /proc/<pid>/stat over the window, % of
-                     one core; loop CPU per cycle = all processes together / sensor cycles
+                     one core; loop CPU per cycle = the loop's processes together (not the visualizer) / sensor cycles
   vs ping-pong       latency median / (3 hops x RTT median / 2): 1.0 would be a graph that
                      costs no more than three bare DDS hops
 
@@ -315,8 +315,11 @@ def run_graph_config(obs: LoopWatch, deployment: str, executor: str, reliability
     result['cpu_percent'] = {name: (100.0 * (cpu1[name] - cpu0[name]) / wall
                                     if cpu0[name] is not None and cpu1[name] is not None else None)
                              for name in pids}
-    # every process of the graph, the reference included (a container holds it): the same work
-    result['cpu_percent_loop_total'] = sum(v for v in result['cpu_percent'].values() if v is not None)
+    # every process of the loop, the reference included (a container holds it): the same work
+    # in each deployment; the display (elbow_visualizer, outside the loop) is reported apart
+    display = {spec.name for spec in specs if graph_mod.DISPLAY in spec.roles}
+    result['cpu_percent_loop_total'] = sum(v for n, v in result['cpu_percent'].items()
+                                           if v is not None and n not in display)
     rate = result.get('sensor_rate_hz')
     if rate:  # CPU time per sensor cycle [us]: the figure to set against the offline loop's
         result['cpu_us_per_cycle'] = {n: (v * 1e4 / rate if v is not None else None)
@@ -558,7 +561,7 @@ def table(report: dict) -> str:
     """The markdown table (one row per configuration) and the lower-bound lines."""
     rows = ['| deployment:executor/QoS[@variant] | sensor rate [Hz] | late/missed cycles [%] | '
             'plant late ticks [%] | latency median / p99 [ms] | fk processing median / p99 [us] '
-            '(of which before publish) | CPU per process [% of a core] | loop CPU per cycle [us] | '
+            '(of which before publish) | CPU per process [% of a core] | loop CPU per cycle [us] (visualizer apart) | '
             'ping-pong RTT median / p99 [ms] | latency / (3 x RTT/2) | load (1 min) |',
             '|' + '---|' * 11]
     for config, r in report['graph'].items():
