@@ -18,8 +18,9 @@ Deployments (``DEPLOYMENTS``):
 * ``container``: reference, fk and controller in one process (``elbow_container``), the
   plant or driver in its own: a dead control process leaves the driver's command timeout
   to close the valves;
-* ``single_process``: all four in one container (simulation only: with a real driver the
-  driver must stay its own process).
+* ``single_process``: every node this graph starts in one container: the four with the
+  simulator; with a hardware driver (``use_sim=False``) the driver is not the graph's and
+  stays its own process, so this is then the same as ``container``.
 
 Every process gets the same parameter files: the user's and, if ``realtime``, the
 scheduling file of its deployment; overrides (``parameters``) are one generated file with
@@ -187,9 +188,6 @@ def elbow_graph(use_sim: bool = True, profile: str = 'trapezoid',
         raise ValueError(f'deployment {deployment!r}: expected one of {", ".join(DEPLOYMENTS)}')
     if profile not in PROFILES:
         raise ValueError(f'profile {profile!r}: expected one of {", ".join(PROFILES)}')
-    if deployment == 'single_process' and not use_sim:
-        raise ValueError('deployment single_process holds the simulator: with a hardware driver '
-                         'use container or processes (the driver must be its own process)')
     nodes = [n for n in NODES if (use_sim or n.role != PLANT) and (visualize or n.role != DISPLAY)]
     loop = [n for n in nodes if n.role != DISPLAY]
     if deployment == 'processes':

@@ -62,12 +62,13 @@ def test_container_deployment_keeps_the_plant_apart():
     assert set(container.publishes) | set(plant.publishes) | set(visualizer.publishes) == set(TOPIC_TYPES)
 
 
-def test_single_process_holds_all_four_and_only_with_the_simulator():
+def test_single_process_holds_every_node_the_graph_starts():
     spec, visualizer = elbow_graph(deployment='single_process')
     assert spec.composed and spec.arguments == tuple(LOOP_NODE_NAMES)
     assert not visualizer.composed and visualizer.roles == ('display',)
-    with pytest.raises(ValueError, match='single_process holds the simulator'):
-        elbow_graph(deployment='single_process', use_sim=False)
+    # with a hardware driver (not the graph's: its own process) it is the container
+    assert elbow_graph(deployment='single_process', use_sim=False) == elbow_graph(
+        deployment='container', use_sim=False)
 
 
 @pytest.mark.parametrize('deployment, names', [

@@ -53,10 +53,13 @@ import sys
 import time
 from datetime import datetime
 
-EXECUTORS = ('events', 'single_threaded')
-RELIABILITIES = ('best_effort', 'reliable')
-# the four executor x QoS pairs, then the default pair again with config/realtime.yaml
-DEPLOYMENTS = ('processes', 'container', 'single_process')
+from elbow_bringup.graph import DEPLOYMENTS
+from elbow_common.node_main import process_params
+from elbow_common.qos import qos_params
+
+# the choices of the nodes' own parameters 'executor' and 'qos_reliability'
+EXECUTORS = next(p.choices for p in process_params() if p.name == 'executor')
+RELIABILITIES = next(p.choices for p in qos_params() if p.name == 'qos_reliability')
 # the three deployments on the default executor and QoS, then the same with config/realtime*.yaml
 DEFAULT_CONFIGS = tuple(f'{d}:events/best_effort' for d in DEPLOYMENTS) + tuple(
     f'{d}:events/best_effort@rt' for d in DEPLOYMENTS)

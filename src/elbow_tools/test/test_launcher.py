@@ -323,7 +323,6 @@ def test_elbow_launch_usage_errors(fake_prefix):
     for args, message in ((['--set', 'nobody.x=1'], 'no node named nobody'),
                           (['--no-sim', '--set', 'plant_sim_node.x=1'], 'no node named plant_sim_node'),
                           (['--set', 'elbow_container.executor=events'], 'no node named elbow_container'),
-                          (['--deployment', 'single_process', '--no-sim'], 'single_process holds the simulator'),
                           (['--run-time', '-1'], 'must be >= 0'),
                           (['--set', 'bad'], 'NODE.PARAM=VALUE')):
         r = subprocess.run(ELBOW + ['launch', *args], env=fake_prefix, capture_output=True, text=True,
