@@ -1078,7 +1078,9 @@ def parser() -> argparse.ArgumentParser:
                    "the driver's sensor_rate_hz parameter, else 1000)")
     p.add_argument('--command-timeout-s', type=float, default=0.0, help='declared command timeout '
                    "(default: the driver's command_timeout_s parameter, else 0.05)")
-    p.add_argument('--qos-reliability', choices=('best_effort', 'reliable'), default='best_effort',
+    from elbow_common.qos import qos_params
+    reliabilities = next(q.choices for q in qos_params() if q.name == 'qos_reliability')
+    p.add_argument('--qos-reliability', choices=reliabilities, default='best_effort',
                    help='reliability of the duty_cycles publisher (default best_effort)')
     p.add_argument('--duty', type=float, default=0.3, help='duty of the test moves (default 0.3)')
     p.add_argument('--step-m', type=float, default=2e-3,

@@ -50,9 +50,10 @@ def parse_args(argv=None):
     ap.add_argument('--run-time', type=float, default=0.0,
                     help='seconds of reference to run; 0 = the profile duration + 2 s')
     ap.add_argument('--out', default='', help='output directory (default runs/<date-time>)')
-    ap.add_argument('--executor', choices=('events', 'single_threaded'), default=None,
+    from elbow_tools.benchmarks import EXECUTORS, RELIABILITIES
+    ap.add_argument('--executor', choices=EXECUTORS, default=None,
                     help='executor of every node (default: the nodes\' parameter files)')
-    ap.add_argument('--qos', choices=('best_effort', 'reliable'), default=None,
+    ap.add_argument('--qos', choices=RELIABILITIES, default=None,
                     help='reliability of the sensor and command topics')
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                     help='override a node parameter, e.g. controller_node.kp=150')
