@@ -33,10 +33,19 @@ def test_a_scenario_that_always_failed_shows_its_error_in_one_cell():
 def test_rows_without_a_detection_say_so():
     r = {'kind': 'stall', 'fault': 'plant_sim_node stalled 2 s (SIGSTOP), resumed', 'detection_s': None,
          'valves': 'closed (controller f = 0 during the stall)', 'resume_max_speed_m_s': 0.0301,
-         'normal_max_speed_m_s': 0.0335, 'resume_max_rate_rad_s': 0.35, 'out_of_bounds': []}
+         'normal_max_speed_m_s': 0.0335, 'resume_max_rate_rad_s': 0.35, 'out_of_bounds': [],
+         'resume_max_reference_rate_rad_s': 0.349, 'resume_max_error_deg': 1.26, 'before_max_error_deg': 0.31}
     (_, _, row) = ft.table({r['fault']: [r]})
     assert '| n/a | n/a |' in row and 'none (1 runs)' in row
-    assert 'after the resume 30 mm/s (on the sine before: 34 mm/s; resume limit 0.35 rad/s)' in row
+    assert ('after the resume 30 mm/s (the 2 s before: 34 mm/s); tracked reference at up to 0.35 rad/s '
+            '(limit 0.35), error up to 1.3 deg (before: 0.3)') in row
+
+
+def test_a_plant_restart_counts_unexplained_and_lost_state_mismatches_apart():
+    r = {'kind': 'plant_restart', 'max_abs_i_during': 0.0,
+         'replay': {'checked': 1800, 'mismatches': 3, 'unexplained': [(1.0, 0.01)]}}
+    assert ft.note(r) == ("no integration while away (max i 0); 1/1800 cycles after return differ "
+                          "from a fresh PID's (2 more where a state was lost on the way)")
 
 
 def test_a_controller_kill_without_restart_has_no_restart_figures():

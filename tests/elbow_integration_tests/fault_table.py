@@ -161,9 +161,10 @@ def _note_fk_lost(r: dict) -> str:
 
 def _note_plant_restart(r: dict) -> str:
     replay = r['replay']
+    unexplained = len(replay['unexplained'])
     return (f"no integration while away (max i {r['max_abs_i_during']:.0f}); "
-            f"{len(replay['unexplained'])}/{replay['checked']} cycles after return differ from a "
-            f"fresh PID's ({replay['mismatches']} at a lost state)")
+            f"{unexplained}/{replay['checked']} cycles after return differ from a fresh PID's "
+            f"({replay['mismatches'] - unexplained} more where a state was lost on the way)")
 
 
 def _note_lossy(r: dict) -> str:
@@ -198,8 +199,9 @@ def _note_rogue_sensor(r: dict) -> str:
 
 def _note_stall(r: dict) -> str:
     return (f"piston speed in the 0.5 s after the resume {_mm_s(r['resume_max_speed_m_s'])} "
-            f"(on the sine before: {_mm_s(r['normal_max_speed_m_s'])}; resume limit "
-            f"{r['resume_max_rate_rad_s']:g} rad/s)")
+            f"(the 2 s before: {_mm_s(r['normal_max_speed_m_s'])}); tracked reference at up to "
+            f"{r['resume_max_reference_rate_rad_s']:.2f} rad/s (limit {r['resume_max_rate_rad_s']:g}), "
+            f"error up to {r['resume_max_error_deg']:.1f} deg (before: {r['before_max_error_deg']:.1f})")
 
 
 NOTES: dict[str, Callable[[dict], str]] = {
