@@ -1,6 +1,8 @@
 """The fault table's arithmetic and text on made-up results (no graph, nothing timed):
 what docs/safety.md prints is what the runs measured."""
 
+import json
+
 import pytest
 
 from elbow_integration_tests import fault_table as ft
@@ -51,8 +53,22 @@ def test_a_plant_restart_counts_unexplained_and_lost_state_mismatches_apart():
 def test_a_controller_kill_without_restart_has_no_restart_figures():
     r = {'kind': 'controller_killed', 'plant_silence_s': 0.051, 'timeout_s': 0.05, 'residual_m': 2.2e-5}
     assert ft.note(r) == 'plant closed after 51 ms without a command (timeout 50 ms); arm held to 22 um'
-    r.update(fresh_pid_mismatch=0.0, plant_follows_after_kill_s=2.14)
-    assert ft.note(r).endswith('new controller: fresh PID (mismatch 0e+00), plant follows it 2.1 s after the kill')
+    r.update(fresh_pid_mismatch=0.0, plant_follows_after_kill_s=2.14, first_mode_after_restart_waiting=True,
+             replay={'checked': 700, 'mismatches': 1, 'unexplained': []})
+    assert ft.note(r).endswith("new controller: first cycle a fresh PID's (mismatch 0e+00), 0/700 cycles "
+                               "after it differ from a fresh PID's; plant follows it 2.1 s after the kill")
+    r.update(fresh_pid_mismatch=0.0078, first_mode_after_restart_waiting=False)  # a later cycle's
+    assert 'new controller: first cycle not seen, 0/700 cycles' in ft.note(r)
+
+
+def test_a_saved_run_prints_the_same_table_again(tmp_path, capsys):
+    results = {'plant_sim_node ~/emergency_stop': [_estop(0.001)]}
+    saved = tmp_path / 'run.json'
+    saved.write_text(json.dumps({'summary': '1 runs of each scenario', 'results': results},
+                                   default=ft._json_default))
+    assert ft.main(['--table-from', str(saved)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out == ['', '1 runs of each scenario', ''] + ft.table(results)
 
 
 def test_controller_modes_are_named():

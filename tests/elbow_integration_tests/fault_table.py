@@ -7,6 +7,7 @@ nothing (the graph tests in tests/ assert the behaviour, tests/timing/ the times
     source env.sh
     python -m elbow_integration_tests.fault_table -n 3 [--only controller,fk] [--json out.json]
         [--deployment processes|container|single_process]
+    python -m elbow_integration_tests.fault_table --table-from out.json   # print it again
 
 The run gets its own ROS domain and localhost discovery (``elbow_common.testing.isolate_dds``;
 ``ELBOW_TEST_DOMAIN_ID`` chooses the domain). ``--deployment`` is the graph every scenario
@@ -30,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import statistics
 import sys
@@ -149,8 +149,12 @@ def _note_controller_killed(r: dict) -> str:
     text = (f"plant closed after {_ms(r['plant_silence_s'])} without a command (timeout "
             f"{_ms(r['timeout_s'])}); arm held to {_um(r['residual_m'])}")
     if 'fresh_pid_mismatch' in r:
-        text += (f"; new controller: fresh PID (mismatch {r['fresh_pid_mismatch']:.0e}), plant "
-                 f"follows it {r['plant_follows_after_kill_s']:.1f} s after the kill")
+        first = (f"first cycle a fresh PID's (mismatch {r['fresh_pid_mismatch']:.0e})"
+                 if r['first_mode_after_restart_waiting'] else 'first cycle not seen')
+        replay = r['replay']
+        text += (f"; new controller: {first}, {len(replay['unexplained'])}/{replay['checked']} "
+                 f"cycles after it differ from a fresh PID's; plant follows it "
+                 f"{r['plant_follows_after_kill_s']:.1f} s after the kill")
     return text
 
 
@@ -192,7 +196,8 @@ def _note_estop(r: dict) -> str:
 
 
 def _note_rogue_sensor(r: dict) -> str:
-    return (f"arm moved {r['max_drift_deg']:.2f} deg; "
+    before = f" ({r['drift_before_deg']:.2f} in the 0.5 s before it)" if 'drift_before_deg' in r else ''
+    return (f"arm moved {r['max_drift_deg']:.2f} deg{before}; "
             f"{r['running_during']} RUNNING cycles meanwhile ({_modes(r['modes_during'])}); "
             f"RUNNING again {_ms(r['resumed_after_s'])} after the rogue left")
 
@@ -279,7 +284,14 @@ def main(argv=None) -> int:
     ap.add_argument('--json', default='', help='also write every measurement to this file')
     ap.add_argument('--deployment', choices=DEPLOYMENTS, default='processes',
                     help='the graph each scenario brings up (default processes)')
+    ap.add_argument('--table-from', metavar='JSON', default='',
+                    help='run nothing: print the table of a run saved with --json')
     args = ap.parse_args(argv)
+    if args.table_from:
+        saved = json.loads(Path(args.table_from).read_text())
+        print(f"\n{saved['summary']}\n")
+        print('\n'.join(table(saved['results'])))
+        return 0
 
     from elbow_common.testing import isolate_dds
     domain = isolate_dds()  # before anything here imports rclpy (the harness does)
