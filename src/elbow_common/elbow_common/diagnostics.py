@@ -43,6 +43,12 @@ class Diagnostics:
         self.level, self.message = OK, 'starting'
         self.rejected: Counter = Counter()
         self.values: dict[str, Callable[[], object] | object] = {}
+        params = getattr(node, 'params', None)  # an ElbowNode's DeclaredParameters
+        if params is not None:  # every run-time change, and every refused one, shows here
+            self.values.update(
+                parameter_changes=lambda: params.changes, last_parameter_change=lambda: params.last_change,
+                parameter_refusals=lambda: params.refused,
+                last_parameter_refusal=lambda: params.last_refused)
         self.on_report: list[Callable[[], None]] = []
         self._due = False
         self._cycle_seen = -math.inf  # monotonic time of the last end_of_cycle()

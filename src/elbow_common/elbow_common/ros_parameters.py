@@ -78,6 +78,8 @@ class DeclaredParameters(dict):
         super().__init__(values)
         self.changes = 0
         self.last_change = ''
+        self.refused = 0  # run-time changes refused (out of range, read-only, loosening a limit)
+        self.last_refused = ''
         self._listeners = []
         node.add_pre_set_parameters_callback(self._coerce)
         node.add_on_set_parameters_callback(self._check)
@@ -107,6 +109,12 @@ class DeclaredParameters(dict):
                 continue
             problem = p.change_problem(self[p.name], param.value)
             if problem:
+                # a refused attempt is news too (someone tried to loosen a safety limit?)
+                self.refused += 1
+                caller = parameter_caller(self._node)
+                self.last_refused = (f'{param.name}: {self[p.name]!r} -> {param.value!r} refused: '
+                                     f'{problem}' + (f' (by {caller})' if caller else ''))
+                self._node.get_logger().warning(f'parameter change {self.last_refused}')
                 return SetParametersResult(successful=False, reason=problem)
         return SetParametersResult(successful=True)
 

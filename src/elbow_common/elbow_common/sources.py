@@ -9,7 +9,8 @@ rule for one stream:
 * A source is the DDS publisher's GID (the writer's endpoint identifier, carried with every
   sample). A node name is only a label for messages: any node can take any name.
 * The first source heard becomes the expected one. A sample from another source while the
-  expected one is on the graph and live (heard within ``live_window_s``) is a conflict:
+  expected one is live (heard within ``live_window_s``, whatever the graph lists at that
+  instant) is a conflict:
   from then on every sample is refused (the consumer fails safe: valves closed) until the
   conflict is resolved.
 * A sample from another source while the expected one is on the graph but silent is
@@ -118,12 +119,16 @@ class SourceGuard:
         if source == UNKNOWN:
             return self._admit_unnamed(sec, nanosec, now_stamp, now_mono, advance, sequence)
         if source != self.expected:
-            if self.expected is not None and self.expected in self._read_graph():
+            if self.expected is not None:
+                on_graph = self.expected in self._read_graph()  # (and the names, for messages)
+                # live: a conflict whatever the graph says this instant (a graph read can
+                # lag or miss an endpoint; the samples do not)
                 if now_mono - self._expected_heard <= self.live_window_s:
                     self.conflict = Conflict({self.expected: self._expected_heard, source: now_mono},
                                              now_mono)
                     return 'second_source'
-                return 'previous_source_present'
+                if on_graph:
+                    return 'previous_source_present'
             self._take_over(source)
         self._expected_heard = now_mono
         return self._stamps.check(sec, nanosec, now_stamp, advance)

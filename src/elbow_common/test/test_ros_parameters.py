@@ -77,3 +77,31 @@ def test_listeners_hear_accepted_changes_only():
         assert heard == [('count', 3, 5)]
     finally:
         ros.__exit__(None, None, None)
+
+
+def test_a_change_names_its_caller_and_a_refused_one_is_logged_counted_and_reported():
+    from rcl_interfaces.srv import SetParameters
+
+    from elbow_common.diagnostics import Diagnostics
+    from elbow_common.ros_parameters import parameter_caller
+
+    ros, node = start()
+    try:
+        diagnostics = Diagnostics(node, 1.0)
+        tuner = ros.probe('tuner')
+        client = tuner.create_client(SetParameters, '/fk_node/set_parameters')
+        ros.spin_until(lambda: client.service_is_ready() and parameter_caller(node), 'the tuner on the graph')
+        for value in (0.02, 0.05):  # tighten, then try to loosen the safety limit again
+            request = SetParameters.Request(parameters=[Parameter('limit_s', value=value).to_parameter_msg()])
+            future = client.call_async(request)
+            ros.spin_until(future.done, f'the reply to limit_s {value}')
+        assert node.params.last_change == 'limit_s: 0.05 -> 0.02 (by /tuner)'
+        assert node.params.refused == 1
+        assert node.params.last_refused.startswith('limit_s: 0.02 -> 0.05 refused: ')
+        assert 'can only be lowered' in node.params.last_refused
+        assert node.params.last_refused.endswith('(by /tuner)')
+        shown = {k: v() for k, v in diagnostics.values.items() if k.startswith(('parameter', 'last_parameter'))}
+        assert shown == {'parameter_changes': 1, 'last_parameter_change': node.params.last_change,
+                         'parameter_refusals': 1, 'last_parameter_refusal': node.params.last_refused}
+    finally:
+        ros.__exit__(None, None, None)

@@ -37,6 +37,24 @@ def test_the_first_source_is_expected_and_a_second_one_is_a_conflict_naming_both
     assert '/plant_sim_node' in text and '/rogue' in text and '2 sources' in text
 
 
+def test_a_live_source_missing_from_a_lagging_graph_read_is_no_vacancy():
+    # the genuine publisher speaks, but the graph read at the rogue's first sample does not
+    # list it (discovery lags, an endpoint is missed): still a conflict, never a take-over
+    graph = Graph(Publisher(GENUINE, '/plant_sim_node'))
+    guard = SourceGuard('piston_lengths', StampGuard(0.2, 0.01), graph)
+    assert admit(guard, GENUINE, NOW, 0.0) is None
+    graph.publishers = [Publisher(ROGUE, '/rogue')]
+    assert admit(guard, ROGUE, NOW + 0.001, 0.001) == 'second_source'
+    assert guard.expected == GENUINE and guard.conflict is not None
+    # once it has been silent longer than the live window and has left the graph, a
+    # newcomer (a restarted node) takes over
+    restarted = Graph(Publisher(GENUINE, '/p'))
+    other = SourceGuard('piston_lengths', StampGuard(0.2, 0.01), restarted)
+    assert admit(other, GENUINE, NOW, 0.0) is None
+    restarted.publishers = [Publisher(RESTARTED, '/p')]
+    assert admit(other, RESTARTED, NOW + 1.0, 1.0) is None and other.expected == RESTARTED
+
+
 def test_a_name_is_no_identity_two_nodes_of_one_name_look_like_a_second_graph():
     graph = Graph(Publisher(GENUINE, '/controller_node'), Publisher(ROGUE, '/controller_node'))
     guard = SourceGuard('duty_cycles', StampGuard(0.2, 0.01), graph)

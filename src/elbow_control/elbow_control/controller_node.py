@@ -72,8 +72,7 @@ class ControllerNode(ElbowNode):
         self.diagnostics.values.update(
             mode=lambda: MODE_NAMES[sup.mode], resuming=lambda: sup.resume.joining,
             received=self.received,
-            reference_held_outside_limits=lambda: sup.extrapolator.held_outside_limits,
-            parameter_changes=lambda: p.changes, last_parameter_change=lambda: p.last_change)
+            reference_held_outside_limits=lambda: sup.extrapolator.held_outside_limits)
         self.diagnostics.on_report.append(self._refresh)
         self._report()
 

@@ -86,8 +86,7 @@ class ReferenceNode(ElbowNode):
         self.diagnostics.values.update(
             profile=lambda: p['profile'], t_s=lambda: self._elapsed(), source=self.source,
             trajectories_accepted=lambda: self.trajectories_accepted,
-            last_trajectory_refusal=lambda: self.last_trajectory_refusal,
-            parameter_changes=lambda: p.changes, last_parameter_change=lambda: p.last_change)
+            last_trajectory_refusal=lambda: self.last_trajectory_refusal)
         self.diagnostics.set(OK, f'publishing {p["profile"]} references '
                                  f'({self.profile.duration:.1f} s)')
 

@@ -70,8 +70,7 @@ class ElbowVisualizer(ElbowNode):
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
         self.diagnostics.values.update(
             markers_published=lambda: self.published,
-            duty_known=lambda: self.view.duty is not None,
-            parameter_changes=lambda: p.changes, last_parameter_change=lambda: p.last_change)
+            duty_known=lambda: self.view.duty is not None)
         self.diagnostics.set(OK, f'waiting for {Topics.JOINT_STATES}')
 
     def _parameter_changed(self, name, old, new):

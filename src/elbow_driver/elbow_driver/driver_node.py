@@ -87,9 +87,7 @@ class DriverNode(ElbowNode):
             late_cycles=lambda: guard.late_cycles, missed_cycles=lambda: guard.missed_cycles,
             commands=lambda: guard.commands, late_commands=lambda: guard.late_commands,
             command_sources=lambda: guard.command_sources,
-            sensor_faults=lambda: guard.sensor_faults,
-            parameter_changes=lambda: self.params.changes,
-            last_parameter_change=lambda: self.params.last_change)
+            sensor_faults=lambda: guard.sensor_faults)
         self.diagnostics.values.update(self.arm.status())  # in the first report too
         self.diagnostics.on_report.append(self._before_report)
         self._apply()

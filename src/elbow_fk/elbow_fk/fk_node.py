@@ -88,8 +88,7 @@ class FkNode(ElbowNode):
             compute=self._compute.summary, refinement_steps=p['refinement_steps'],
             ik_tolerance_m=lambda: p['ik_tolerance_m'],
             angle_tolerance_rad=lambda: p['angle_tolerance_rad'],
-            self_test=dict(self.solver.self_test),
-            parameter_changes=lambda: p.changes, last_parameter_change=lambda: p.last_change)
+            self_test=dict(self.solver.self_test))
         self.diagnostics.on_report.append(self._refresh_sources)
         self.diagnostics.set(OK, f'running {model_path.name} for {geometry.source}')
 
