@@ -1,7 +1,8 @@
 # Everything the dual-PID controller used and produced in one cycle, for tuning and plotting.
 # Index 0 is piston 1, index 1 is piston 2. Only a MODE_RUNNING cycle acted on a measurement:
-# in every other mode the valves are closed (duty 0) and the measured, reference, length,
-# error and PID fields are 0 (no cycle ran on them), never NaN.
+# in every other mode the valves are closed (duty 0), the length, error and PID fields are 0,
+# and the angles are the reference held and the sample refused where there are any, else 0
+# (a timeout has no measurement: measured 0, 0). Never NaN.
 std_msgs/Header header   # stamp of the measurement this cycle acted on
 
 uint8 MODE_WAITING = 0   # no reference or no measurement yet, or just released (reset): valves closed
