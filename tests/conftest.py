@@ -8,9 +8,13 @@ import pytest
 collect_ignore_glob = ['launch/*.launch.py']
 
 
+# modules here that start no process (pure formatting and file checks): the default tier
+NO_GRAPH = {'test_fault_table.py'}
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if not item.get_closest_marker('timing'):
+        if not item.get_closest_marker('timing') and item.path.name not in NO_GRAPH:
             item.add_marker(pytest.mark.graph)
 
 

@@ -54,10 +54,13 @@ def test_a_second_reference_source_latches_the_controller_until_reset(launched, 
 def test_control_resumes_gently_after_a_two_second_stall(launched, watch, target):
     r = fh.scenario_resume_after_stall(launched, watch, target)
     report(r)
-    # the gentle return moves the tracked reference at <= resume_max_rate_rad_s (0.35 rad/s):
-    # the rods then move no faster than on the sine itself (21-36 mm/s), where the old jump
-    # to the live reference drove them at 77-83 mm/s
-    assert r['resume_max_speed_m_s'] <= max(1.2 * r['normal_max_speed_m_s'], 0.04), r
+    # the gentle return moves the tracked reference at <= resume_max_rate_rad_s (0.35 rad/s,
+    # a declared limit): the reference the controller tracked never jumps (the old jump to
+    # the live reference drove the rods at 77-83 mm/s) ...
+    assert r['resume_max_reference_rate_rad_s'] <= r['resume_max_rate_rad_s'] * (1 + 1e-6), r
+    # ... so the rods move no faster than the 40 mm/s that rate needs at the worst Jacobian
+    # (the sine itself: 21-36 mm/s; the rods' top speed: 80 mm/s)
+    assert r['resume_max_speed_m_s'] <= 0.04, r
     assert not r['out_of_bounds']
 
 
