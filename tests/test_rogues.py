@@ -58,8 +58,9 @@ def test_control_resumes_gently_after_a_two_second_stall(launched, watch, target
     # a declared limit): the reference the controller tracked never jumps (the old jump to
     # the live reference drove the rods at 77-83 mm/s) ...
     assert r['resume_max_reference_rate_rad_s'] <= r['resume_max_rate_rad_s'] * (1 + 1e-6), r
-    # ... so the rods move no faster than the 40 mm/s that rate needs at the worst Jacobian
-    # (the sine itself: 21-36 mm/s; the rods' top speed: 80 mm/s)
+    # ... so the rods move at about what that rate needs: at most 19 mm/s at the worst
+    # Jacobian of the workspace, twice that for the tracking transient on top (measured
+    # 19-21 mm/s; the rods' top speed is 80 mm/s)
     assert r['resume_max_speed_m_s'] <= 0.04, r
     assert not r['out_of_bounds']
 
