@@ -64,10 +64,10 @@ Consequences, all documented choices:
   and is brought back onto the stop.
 * Kinematics per block of at most 1 ms of simulated time (10 substeps): the pose is
   tracked by integrating qdot = J^-1 v over the block and corrected at its start by one
-  Newton step on the exact inverse kinematics (``kinematics.newton_step``), so the
+  Newton step on the exact inverse kinematics (``kinematics.ScalarKinematics``), so the
   tracked pose is exact to ~1e-10 rad at block starts and within a few 1e-4 rad inside
   a block; ``pose`` always returns the exact FK. The Jacobian (hence J^-1 and the mass
-  matrix in rod coordinates) is re-evaluated with ``kinematics.jacobian`` when the pose
+  matrix in rod coordinates) is re-evaluated with the same exact Jacobian when the pose
   has moved 1e-3 rad since the last evaluation, and at every block near a hinge stop;
   the gravity load at every block. Holding (f = 0) costs no kinematics at all.
 
@@ -89,7 +89,7 @@ from typing import Any
 
 import numpy as np
 
-from elbow_fk.kinematics import Geometry, inverse_kinematics, jacobian, newton_step
+from elbow_fk.kinematics import Geometry, ScalarKinematics, inverse_kinematics, jacobian, newton_step
 from elbow_common.parameter_files import load_ros_parameters
 from elbow_common.params import ConfigError, Param, overlay
 from elbow_common.params import defaults as params_defaults
@@ -367,6 +367,7 @@ class HydraulicPlant:
             raise TypeError(f'params must be PlantParams; got {type(params).__name__}')
         self.params = params
         self.geometry = geometry if geometry is not None else Geometry.from_yaml()
+        self._kinematics = ScalarKinematics(self.geometry)  # plain floats for the 1 ms blocks
         p = params
         self._h = p.integration_step_s
         self._noise, self._noise_rng, self._noise_next = [], None, 0
@@ -453,16 +454,21 @@ class HydraulicPlant:
         """Start of a block: correct the tracked pose, update the rod-space dynamics.
 
         The pose integrated over the last block is corrected by one Newton step on the
-        exact IK (``kinematics.newton_step``); the Jacobian (and with it J^-1, the mass
+        exact IK (plain floats: ``ScalarKinematics``); the Jacobian (and with it J^-1, the mass
         matrix in rod coordinates) is re-evaluated when the pose has moved more than
         ``_JACOBIAN_REFRESH_RAD`` since it was last evaluated, and at every block near a
         hinge stop (where the projection onto the stop needs the exact tangent); the
         gravity load always.
         """
-        geom = self.geometry
-        if self._moved:
-            self._q_t, self._q_p = newton_step(
-                geom, (self._l1, self._l2), (self._q_t, self._q_p)).tolist()
+        kin = self._kinematics
+        if self._moved:  # one Newton step of the exact IK, in plain floats
+            f1, f2, a, b, c, d = kin.lengths_and_jacobian(self._q_t, self._q_p)
+            r1, r2, det = f1 - self._l1, f2 - self._l2, a * d - b * c
+            try:
+                self._q_t, self._q_p = (self._q_t - (d * r1 - b * r2) / det,
+                                        self._q_p - (a * r2 - c * r1) / det)
+            except ZeroDivisionError:
+                self._q_t = self._q_p = math.nan
             if not (math.isfinite(self._q_t) and math.isfinite(self._q_p)):
                 raise FloatingPointError('pose tracking failed: singular mechanism')
             self._moved = False
@@ -472,7 +478,7 @@ class HydraulicPlant:
                      or q_p > self._pmax - tol or q_p < self._pmin + tol)
         if (force_jacobian or (near_stop and valves_open)
                 or abs(q_t - self._jac_pose[0]) > tol or abs(q_p - self._jac_pose[1]) > tol):
-            (j11, j12), (j21, j22) = jacobian(geom, self._q_t, self._q_p).tolist()
+            _, _, j11, j12, j21, j22 = kin.lengths_and_jacobian(self._q_t, self._q_p)
             det = j11 * j22 - j12 * j21
             if not (math.isfinite(det) and abs(det) > 1e-12):
                 raise FloatingPointError(
