@@ -31,6 +31,7 @@ import pytest  # noqa: E402
 from ament_index_python.packages import get_package_share_directory  # noqa: E402
 from elbow_msgs.msg import ControllerState  # noqa: E402
 
+from elbow_bringup.graph import DEFAULT_DEPLOYMENT  # noqa: E402
 from elbow_control.reference_node import parse_start_message  # noqa: E402
 from elbow_eval.checks import check_duty, check_stroke, check_tracking  # noqa: E402
 from elbow_eval.metrics import tracking_metrics  # noqa: E402
@@ -47,7 +48,7 @@ def generate_test_description():
     elbow_launch = os.path.join(get_package_share_directory('elbow_bringup'), 'launch',
                                 'elbow.launch.py')
     return launch.LaunchDescription([
-        launch.actions.DeclareLaunchArgument('deployment', default_value='processes'),
+        launch.actions.DeclareLaunchArgument('deployment', default_value=DEFAULT_DEPLOYMENT),
         launch.actions.IncludeLaunchDescription(
             launch.launch_description_sources.PythonLaunchDescriptionSource(elbow_launch),
             launch_arguments={'use_sim': 'true', 'profile': 'trapezoid',

@@ -27,7 +27,7 @@ import pytest  # noqa: E402
 from ament_index_python.packages import get_package_share_directory  # noqa: E402
 from elbow_msgs.msg import ControllerState, Topics  # noqa: E402
 
-from elbow_bringup.graph import LOOP_NODE_NAMES, TOPIC_TYPES  # noqa: E402
+from elbow_bringup.graph import DEFAULT_DEPLOYMENT, LOOP_NODE_NAMES, TOPIC_TYPES  # noqa: E402
 from elbow_tools.observer import Observer  # noqa: E402
 
 NAMESPACE = '/arm1'
@@ -38,7 +38,7 @@ def generate_test_description():
     elbow_launch = os.path.join(get_package_share_directory('elbow_bringup'), 'launch',
                                 'elbow.launch.py')
     return launch.LaunchDescription([
-        launch.actions.DeclareLaunchArgument('deployment', default_value='processes'),
+        launch.actions.DeclareLaunchArgument('deployment', default_value=DEFAULT_DEPLOYMENT),
         launch.actions.IncludeLaunchDescription(
             launch.launch_description_sources.PythonLaunchDescriptionSource(elbow_launch),
             launch_arguments={'namespace': NAMESPACE.strip('/'), 'profile': 'constant',

@@ -49,6 +49,9 @@ REFERENCE_STARTS, REFERENCE_START_DEFAULT = _START.choices, _START.default
 REFERENCE, FK, CONTROLLER, PLANT = 'reference', 'fk', 'controller', 'plant'
 DISPLAY = 'display'  # outside the loop: markers for RViz / Foxglove
 DEPLOYMENTS = ('processes', 'container', 'single_process')
+#: the shipped deployment: with the simulator, one process for the whole loop (the fastest:
+#: docs/performance.md, Deployments); with a hardware driver that is the same as 'container'
+DEFAULT_DEPLOYMENT = 'single_process'
 CONTAINER = 'elbow_container'
 
 # Every topic of the graph and its type, as 'pkg/msg/Type' (the form the ROS graph reports).
@@ -172,7 +175,7 @@ def realtime_file(deployment: str) -> str:
 
 def elbow_graph(use_sim: bool = True, profile: str = 'trapezoid',
                 parameters: dict[str, dict] | None = None, realtime: bool = False,
-                deployment: str = 'processes', namespace: str = '',
+                deployment: str = DEFAULT_DEPLOYMENT, namespace: str = '',
                 params_files: tuple[str, ...] = (), visualize: bool = True) -> list[ProcessSpec]:
     """The processes of the elbow loop, in start order.
 

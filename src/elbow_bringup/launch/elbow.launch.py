@@ -3,7 +3,7 @@ hydraulic plant simulator.
 
     ros2 launch elbow_bringup elbow.launch.py
     ros2 launch elbow_bringup elbow.launch.py use_sim:=false        # a hardware driver takes the plant's place
-    ros2 launch elbow_bringup elbow.launch.py deployment:=container # reference, fk, controller in one process
+    ros2 launch elbow_bringup elbow.launch.py deployment:=processes # one process per node (default: single_process)
     ros2 launch elbow_bringup elbow.launch.py profile:=csv csv_file:=/path/waypoints.csv
     ros2 launch elbow_bringup elbow.launch.py namespace:=arm1 run_time:=30
     ros2 launch elbow_bringup elbow.launch.py realtime:=true         # SCHED_FIFO, pinned CPUs (needs root)
@@ -98,7 +98,7 @@ def _launch_setup(context, *args, **kwargs):
 
 
 def generate_launch_description():
-    from elbow_bringup.graph import DEPLOYMENTS, PROFILES, REFERENCE_START_DEFAULT, REFERENCE_STARTS
+    from elbow_bringup.graph import DEFAULT_DEPLOYMENT, DEPLOYMENTS, PROFILES, REFERENCE_START_DEFAULT, REFERENCE_STARTS
 
     return LaunchDescription([
         RegisterEventHandler(OnProcessExit(on_exit=_fail_on_error)),
@@ -108,11 +108,12 @@ def generate_launch_description():
         DeclareLaunchArgument('visualize', default_value='true', choices=_BOOLEAN,
                               description='run elbow_visualizer (its own process, outside the '
                                           'loop): the arm as elbow_markers for RViz / Foxglove'),
-        DeclareLaunchArgument('deployment', default_value='processes', choices=list(DEPLOYMENTS),
+        DeclareLaunchArgument('deployment', default_value=DEFAULT_DEPLOYMENT, choices=list(DEPLOYMENTS),
                               description='processes: one process per node; container: reference, '
                                           'fk and controller in one process (elbow_container), the '
                                           'plant or driver in its own; single_process: all four in '
-                                          'one (simulation only)'),
+                                          'one (with use_sim:=false the same as container: the driver '
+                                          'is never in the graph\'s process)'),
         DeclareLaunchArgument('profile', default_value='trapezoid', choices=list(PROFILES),
                               description='reference profile of reference_node (profile csv needs '
                                           'csv_file)'),

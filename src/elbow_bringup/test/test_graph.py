@@ -235,7 +235,7 @@ _STUBS = {
                 self.kwargs = kwargs
         ''',
 }
-DEFAULTS = {'use_sim': 'true', 'visualize': 'true', 'deployment': 'processes', 'profile': 'trapezoid',
+DEFAULTS = {'use_sim': 'true', 'visualize': 'true', 'deployment': 'single_process', 'profile': 'trapezoid',
             'reference_start': 'on_subscriber', 'csv_file': '',
             'namespace': '', 'params_file': '', 'realtime': 'false', 'run_time': '0'}
 

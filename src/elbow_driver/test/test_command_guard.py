@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from elbow_common.sources import short_gid
+from elbow_common.sources import SourceGuard, short_gid
 from elbow_common.status import ERROR, OK, WARN
 from elbow_common.wire import MalformedMessage, decode
 from elbow_common.hazards import MAX_ROD_SPEED_M_S, travel_mm
@@ -269,10 +269,13 @@ def test_the_commander_that_stayed_may_be_the_second_one():
 
 
 def test_a_restarted_controller_takes_over_without_a_conflict():
-    """The commander left the graph (a restart gives it a new GID): the next one takes over."""
+    """The commander left the graph (a restart gives it a new GID): the next one takes over.
+    A restarted process speaks seconds later; within the live window it would be a conflict
+    (a genuine source a graph read missed, test_sources)."""
     rig = Rig()
     rig.open()
     rig.graph[:] = [OTHER]
+    rig.clock.advance(2 * SourceGuard.LIVE_WINDOW_S)
     rig.tick()
     assert rig.answer(0.1, 0.2, source=OTHER) is None and rig.guard.command == (0.1, 0.2)
 

@@ -98,11 +98,12 @@ class Model:
         if self.conflict:
             return self.refuse('source_conflict')
         if gid != self.expected:
-            if self.expected is not None and self.expected in gids:
-                if now_mono - self.expected_heard <= LIVE_WINDOW_S:  # both speaking
-                    self.conflict = True
+            if self.expected is not None:
+                if now_mono - self.expected_heard <= LIVE_WINDOW_S:  # both speaking, whatever
+                    self.conflict = True                         # the graph lists this instant
                     return self.refuse('second_source')
-                return self.refuse('previous_source_present')  # a newcomer waits
+                if self.expected in gids:
+                    return self.refuse('previous_source_present')  # a newcomer waits
             self.expected, self.last_stamp = gid, -math.inf
         self.expected_heard = now_mono
         closing = f1 == 0.0 and f2 == 0.0

@@ -53,7 +53,7 @@ import sys
 import time
 from datetime import datetime
 
-from elbow_bringup.graph import DEPLOYMENTS
+from elbow_bringup.graph import DEFAULT_DEPLOYMENT, DEPLOYMENTS
 from elbow_common.node_main import process_params
 from elbow_common.qos import qos_params
 
@@ -335,10 +335,9 @@ def run_graph_config(obs: LoopWatch, deployment: str, executor: str, reliability
 def _short(r: dict) -> str:
     lat = r.get('latency', {})
     return (f"rate {r.get('sensor_rate_hz', math.nan):.1f} Hz, late/missed "
-            f"{100 * r.get('loop_late_or_missed_fraction', math.nan):.3f} % "
-            f"(seen outside {100 * r.get('late_or_missed_fraction', math.nan):.3f} %), latency "
-            f"{lat.get('median_ms', math.nan):.3f}/{lat.get('p99_ms', math.nan):.3f} ms, load "
-            f"{r['load_average'][0]:.1f}")
+            f"{100 * r.get('loop_late_or_missed_fraction', math.nan):.3f} %, latency "
+            f"{lat.get('median_ms', math.nan):.3f}/{lat.get('p99_ms', math.nan):.3f} ms, loop CPU "
+            f"{r.get('cpu_us_per_cycle_loop_total', math.nan):.0f} us/cycle, load {r['load_average'][0]:.1f}")
 
 
 # ------------------------------------------------------------------------------ ping-pong
@@ -647,7 +646,7 @@ def parse_args(argv=None):
     for item in args.configs.split(','):
         head, _, variant = item.strip().partition('@')
         deployment, _, base = head.rpartition(':')
-        deployment = deployment or 'processes'
+        deployment = deployment or DEFAULT_DEPLOYMENT
         executor, _, reliability = base.partition('/')
         if executor not in EXECUTORS or reliability not in RELIABILITIES or deployment not in DEPLOYMENTS:
             ap.error(f'--configs: {item!r} is not [DEPLOYMENT:]EXECUTOR/RELIABILITY[@VARIANT] with '

@@ -71,8 +71,8 @@ def _parser() -> argparse.ArgumentParser:
     la.add_argument('--no-visualize', action='store_true',
                     help='leave elbow_visualizer out (no elbow_markers for RViz / Foxglove)')
     la.add_argument('--deployment',  # checked by elbow_graph (importing it here slows every command)
-                    default='processes', help='processes: one per node; container: reference, fk '
-                    'and controller in one process, the plant in its own; single_process: all four')
+                    default=None, help='processes: one per node; container: reference, fk and controller '
+                    'in one process, the plant in its own; single_process (the default): all four')
     la.add_argument('--realtime', action='store_true',
                     help="add the deployment's real-time file to every process (SCHED_FIFO, pinned "
                          'CPUs; needs root or CAP_SYS_NICE), as realtime:=true of the launch file')
@@ -216,7 +216,8 @@ def _launch(args) -> int:
         specs = elbow_graph(use_sim=not args.no_sim, visualize=not args.no_visualize,
                             profile=args.profile,
                             parameters=extra_params, realtime=args.realtime,
-                            deployment=args.deployment, namespace=args.namespace,
+                            namespace=args.namespace,
+                            **({'deployment': args.deployment} if args.deployment else {}),
                             params_files=(os.path.abspath(args.params_file),) if args.params_file else ())
         extra = []
         for item in args.extra:

@@ -57,9 +57,9 @@ def parse_args(argv=None):
                     help='reliability of the sensor and command topics')
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
                     help='override a node parameter, e.g. controller_node.kp=150')
-    ap.add_argument('--deployment', choices=graph_mod.DEPLOYMENTS, default='processes',
+    ap.add_argument('--deployment', choices=graph_mod.DEPLOYMENTS, default=graph_mod.DEFAULT_DEPLOYMENT,
                     help='processes: one per node; container: reference, fk and controller in one '
-                         'process, the plant in its own; single_process: all four in one')
+                         'process, the plant in its own; single_process (default): all four in one')
     ap.add_argument('--no-visualize', action='store_true',
                     help='leave elbow_visualizer out (no elbow_markers in the recording)')
     ap.add_argument('--realtime', action='store_true',

@@ -83,7 +83,7 @@ def test_table_rows_carry_the_loop_counts_and_the_cpu_of_every_process():
 
 def test_configs_name_their_deployment():
     args = bm.parse_args(['--configs', 'events/best_effort,single_process:events/reliable@rt'])
-    assert args.config_list == [('processes', 'events', 'best_effort', ''),
+    assert args.config_list == [('single_process', 'events', 'best_effort', ''),
                                 ('single_process', 'events', 'reliable', 'rt')]
     assert bm.config_name(*args.config_list[1]) == 'single_process:events/reliable@rt'
     with pytest.raises(SystemExit):
