@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from elbow_bringup.graph import (CONTAINER, DEPLOYMENTS, LOOP_NODE_NAMES, NODE_NAMES, PROFILES,
+from elbow_bringup.graph import (CONTAINER, DEFAULT_DEPLOYMENT, DEPLOYMENTS, LOOP_NODE_NAMES, NODE_NAMES, PROFILES,
                                  REFERENCE_STARTS, TOPIC_TYPES, ProcessSpec, elbow_graph,
                                  executor_and_qos, namespace_of, overrides_yaml, realtime_file,
                                  with_overrides_file)
@@ -35,7 +35,7 @@ def process_node(spec: ProcessSpec) -> str:
 # --------------------------------------------------------------------------------------
 
 def test_processes_deployment_is_one_process_per_node():
-    specs = elbow_graph()
+    specs = elbow_graph(deployment='processes')
     assert [s.name for s in specs] == list(NODE_NAMES)
     assert [s.roles for s in specs] == [('reference',), ('fk',), ('controller',), ('plant',),
                                         ('display',)]
@@ -108,7 +108,7 @@ def test_parameters_go_to_their_process_and_the_container_only_where_there_is_on
     assert plant.parameters == {'plant_sim_node': {'random_seed': 3}}
     hash(container)  # frozen and hashable despite the parameters dict
     with pytest.raises(ValueError, match=f'no node named {CONTAINER}'):
-        elbow_graph(parameters={CONTAINER: {'executor': 'events'}})  # processes: no container
+        elbow_graph(deployment='processes', parameters={CONTAINER: {'executor': 'events'}})
     with pytest.raises(ValueError, match='no node named nobody'):
         elbow_graph(parameters={'nobody': {'x': 1}})
 
@@ -235,7 +235,7 @@ _STUBS = {
                 self.kwargs = kwargs
         ''',
 }
-DEFAULTS = {'use_sim': 'true', 'visualize': 'true', 'deployment': 'single_process', 'profile': 'trapezoid',
+DEFAULTS = {'use_sim': 'true', 'visualize': 'true', 'deployment': DEFAULT_DEPLOYMENT, 'profile': 'trapezoid',
             'reference_start': 'on_subscriber', 'csv_file': '',
             'namespace': '', 'params_file': '', 'realtime': 'false', 'run_time': '0'}
 
@@ -327,9 +327,10 @@ def assert_nodes_match(nodes, specs):
         assert node.kwargs['output'] == 'screen'
 
 
-def test_default_launch_is_one_process_per_node(launch_file):
+def test_default_launch_is_the_shipped_deployment(launch_file):
     nodes, others = actions_for(launch_file)
-    assert_nodes_match(nodes, elbow_graph())
+    assert_nodes_match(nodes, elbow_graph(deployment=DEFAULT_DEPLOYMENT))
+    assert [n.executable for n in nodes] == ['elbow_container', 'elbow_visualizer']
     assert all(n.parameters == [] and n.namespace is None for n in nodes)  # nothing to override
     assert others == []  # run_time 0: no timer
 
@@ -358,13 +359,18 @@ def test_arguments_reach_the_processes_through_one_overrides_file(launch_file, t
 
 
 def test_use_sim_false_leaves_the_plant_out(launch_file):
-    nodes, _ = actions_for(launch_file, use_sim='false')
+    nodes, _ = actions_for(launch_file, use_sim='false', deployment='processes')
     assert [n.name for n in nodes] == ['reference_node', 'fk_node', 'controller_node', 'elbow_visualizer']
+    nodes, _ = actions_for(launch_file, use_sim='false')  # the default: the control side composed
+    assert_nodes_match(nodes, elbow_graph(use_sim=False))
+    assert [n.executable for n in nodes] == ['elbow_container', 'elbow_visualizer']
 
 
 def test_visualize_false_leaves_the_visualizer_out(launch_file):
-    nodes, _ = actions_for(launch_file, visualize='false')
+    nodes, _ = actions_for(launch_file, visualize='false', deployment='processes')
     assert [n.name for n in nodes] == list(LOOP_NODE_NAMES)
+    nodes, _ = actions_for(launch_file, visualize='false')
+    assert [n.executable for n in nodes] == ['elbow_container']
 
 
 @pytest.mark.parametrize('run_time', ['-1', 'soon', 'nan'])

@@ -241,7 +241,7 @@ def test_run_graph_reports_unclean_stop(capsys):
 
 def test_elbow_launch_ctrl_c_stops_everything(fake_prefix, launcher_graph):
     g = launcher_graph
-    g.start_process('launcher', ELBOW + ['launch'], env=fake_prefix)
+    g.start_process('launcher', ELBOW + ['launch', '--deployment', 'processes'], env=fake_prefix)
     for name in GRAPH_NAMES:
         g.wait_for_log('launcher', rf'^\[{name}\] {name}: ready$', timeout=60)
     pids = child_pids(g.logs('launcher'))
@@ -260,7 +260,8 @@ def test_elbow_launch_ctrl_c_stops_everything(fake_prefix, launcher_graph):
 def test_elbow_launch_early_death_shuts_down_with_failure(fake_prefix, launcher_graph):
     g = launcher_graph
     # the plant quits 3 s after its start: the others are up by then (they started first)
-    g.start_process('launcher', ELBOW + ['launch', '--set', 'plant_sim_node.exit_after=3',
+    g.start_process('launcher', ELBOW + ['launch', '--deployment', 'processes',
+                                         '--set', 'plant_sim_node.exit_after=3',
                                          '--set', 'plant_sim_node.exit_code=3'], env=fake_prefix)
     assert g.wait_exit('launcher', 120) == 1, g.logs('launcher')
     logs = '\n'.join(g.logs('launcher'))
@@ -273,7 +274,8 @@ def test_elbow_launch_early_death_shuts_down_with_failure(fake_prefix, launcher_
 
 def test_elbow_launch_run_time_no_sim_profile_and_set(fake_prefix, launcher_graph):
     g = launcher_graph
-    g.start_process('launcher', ELBOW + ['launch', '--no-sim', '--profile', 'step', '--run-time', '5',
+    g.start_process('launcher', ELBOW + ['launch', '--deployment', 'processes', '--no-sim',
+                                         '--profile', 'step', '--run-time', '5',
                                          '--set', 'controller_node.kp=2.5'], env=fake_prefix)
     assert g.wait_exit('launcher', 120) == 0, g.logs('launcher')
     got = started(g.logs('launcher'))
@@ -282,6 +284,18 @@ def test_elbow_launch_run_time_no_sim_profile_and_set(fake_prefix, launcher_grap
     assert got['controller_node']['params'] == {'kp': 2.5}
     assert len({tuple(v['files']) for v in got.values()}) == 1  # one overrides file for all
     assert any('run time of 5 s over' in line for line in g.logs('launcher'))
+
+
+def test_elbow_launch_default_is_one_process_for_the_loop(fake_prefix, launcher_graph):
+    """No --deployment: the shipped one (single_process), the four loop nodes in one
+    elbow_container, the visualizer apart."""
+    g = launcher_graph
+    g.start_process('launcher', ELBOW + ['launch', '--run-time', '3'], env=fake_prefix)
+    assert g.wait_exit('launcher', 120) == 0, g.logs('launcher')
+    got = started(g.logs('launcher'))
+    assert graph_mod.DEFAULT_DEPLOYMENT == 'single_process'
+    assert set(got) == {graph_mod.CONTAINER, 'elbow_visualizer'}
+    assert got[graph_mod.CONTAINER]['nodes'] == list(graph_mod.LOOP_NODE_NAMES)
 
 
 def test_elbow_launch_container_deployment(fake_prefix, launcher_graph):
@@ -311,7 +325,8 @@ def test_elbow_launch_container_deployment(fake_prefix, launcher_graph):
 
 def test_elbow_launch_keep_going(fake_prefix, launcher_graph):
     g = launcher_graph
-    g.start_process('launcher', ELBOW + ['launch', '--keep-going', '--run-time', '5',
+    g.start_process('launcher', ELBOW + ['launch', '--deployment', 'processes', '--keep-going',
+                                         '--run-time', '5',
                                          '--set', 'fk_node.exit_after=0.2'], env=fake_prefix)
     assert g.wait_exit('launcher', 120) == 1
     logs = '\n'.join(g.logs('launcher'))
@@ -322,7 +337,8 @@ def test_elbow_launch_keep_going(fake_prefix, launcher_graph):
 def test_elbow_launch_usage_errors(fake_prefix):
     for args, message in ((['--set', 'nobody.x=1'], 'no node named nobody'),
                           (['--no-sim', '--set', 'plant_sim_node.x=1'], 'no node named plant_sim_node'),
-                          (['--set', 'elbow_container.executor=events'], 'no node named elbow_container'),
+                          (['--deployment', 'processes', '--set', 'elbow_container.executor=events'],
+                           'no node named elbow_container'),
                           (['--run-time', '-1'], 'must be >= 0'),
                           (['--set', 'bad'], 'NODE.PARAM=VALUE')):
         r = subprocess.run(ELBOW + ['launch', *args], env=fake_prefix, capture_output=True, text=True,

@@ -12,7 +12,7 @@ import pytest
 from mcap.reader import make_reader
 
 
-JOB = [sys.executable, '-m', 'elbow_tools.main_job', '--quiet']
+JOB = [sys.executable, '-m', 'elbow_tools.main_job', '--quiet', '--deployment', 'processes']
 NODES = ('reference_node', 'fk_node', 'controller_node', 'plant_sim_node')
 
 
