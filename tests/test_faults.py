@@ -99,7 +99,7 @@ def _receive_threads_of_a_started_plant(env: dict) -> list[str]:
     from elbow_tools.launcher import LaunchedGraph
 
     with LaunchedGraph(echo=False, env={**os.environ, **env}) as graph:
-        graph.start([s for s in elbow_graph() if s.name == fh.PLANT])
+        graph.start([s for s in elbow_graph(deployment='processes') if s.name == fh.PLANT])
         # logged once the node (and so its participant, with every receive resource) exists
         graph.wait_for_log(fh.PLANT, 'waiting for the first valid command', timeout=30.0)
         return fh.dds_receive_threads(graph.process(fh.PLANT).pid)

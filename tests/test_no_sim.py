@@ -32,7 +32,8 @@ def stamp_s(msg) -> float:
 @pytest.mark.parametrize('use_sim', [False, True], ids=['external_plant', 'sim_in_graph'])
 def test_loop_closes(launched, observer, use_sim):
     ros_node = observer.node
-    specs = elbow_graph(use_sim=use_sim, profile='constant')
+    # one process per node: the plant is started last, once our subscription is matched
+    specs = elbow_graph(use_sim=use_sim, profile='constant', deployment='processes')
     assert ('plant_sim_node' in [s.name for s in specs]) == use_sim
     seen: dict = {}  # first RUNNING state, first state within TOL, latest
     lock = threading.Lock()

@@ -4,7 +4,7 @@ reference, fk and controller nodes, as on a control computer, in the other. They
 other over the veth with ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` (multicast discovery).
 
 The test process lives in the root namespace and hears neither host. So each host runs a
-recorder (tests/fixtures/topic_recorder.py), and a ``Recording`` feeds the recorder's file
+recorder (topic_recorder.py, beside this module), and a ``Recording`` feeds the recorder's file
 into a harness ``Watch`` as the file grows. The arm's recording holds piston_lengths,
 duty_cycles as they reach the plant, and /diagnostics. The control computer's holds
 controller_state and /diagnostics. Both hosts share this machine's clock, so arrival times
@@ -34,12 +34,12 @@ from rclpy.serialization import deserialize_message
 from elbow_common.hazards import MAX_ROD_SPEED_M_S
 from elbow_common.params import overlay
 from elbow_integration_tests.harness import (
-    FIXTURES, KILL_SPEED_M_S, MIN_SPEED_M_S, PLANT, RUNNING, STILL_TOL_M, Watch, angle_error_deg,
+    KILL_SPEED_M_S, MIN_SPEED_M_S, PLANT, RUNNING, STILL_TOL_M, Watch, angle_error_deg,
     between, controller_gains, diag_values, fresh_pid_mismatch, level, median_error_deg,
     plant_timeout, sine_graph, stamp_s)
 from elbow_integration_tests.netns import Host, HostPair
 
-RECORDER = FIXTURES / 'topic_recorder.py'
+RECORDER = Path(__file__).resolve().with_name('topic_recorder.py')  # installed with this module
 ARM_TOPICS = (Topics.PISTON_LENGTHS, Topics.DUTY_CYCLES, '/diagnostics')
 CONTROL_TOPICS = (Topics.CONTROLLER_STATE, '/diagnostics')
 CONTROLLER = 'controller_node'

@@ -97,7 +97,7 @@ def test_launched_graph_api(fake_prefix, monkeypatch, capsys):
     # grace periods far beyond what a fake node takes to obey: only the driver that
     # ignores SIGINT is escalated, however loaded the machine
     with LaunchedGraph(colour=False, sigint_timeout=5.0, sigterm_timeout=10.0) as g:
-        g.start(elbow_graph(use_sim=False, parameters={'fk_node': {'gain': 2.5}}))
+        g.start(elbow_graph(use_sim=False, deployment='processes', parameters={'fk_node': {'gain': 2.5}}))
         g.start_process('driver', fake_node_cmd('driver', ignore_sigint=True))
         with pytest.raises(ValueError, match='already running'):
             g.start_process('driver', fake_node_cmd('driver'))
@@ -136,7 +136,8 @@ def test_start_runs_each_spec_under_a_prefix(fake_prefix, monkeypatch):
     ``ip netns exec`` does, so the node keeps the pid the stop sequence signals."""
     monkeypatch.setenv('AMENT_PREFIX_PATH', fake_prefix['AMENT_PREFIX_PATH'])
     wrapper = ['sh', '-c', 'echo "prefixed: $*"; exec "$@"', 'wrapper']
-    specs = {s.name: s for s in elbow_graph(use_sim=False, parameters={'fk_node': {'gain': 2.5}})}
+    specs = {s.name: s for s in elbow_graph(use_sim=False, deployment='processes',
+                                               parameters={'fk_node': {'gain': 2.5}})}
     with LaunchedGraph(echo=False) as g:
         g.start([specs['fk_node']], prefix=wrapper)
         g.start([specs['controller_node']])
