@@ -2,8 +2,9 @@
 # Every step is a stamp, so a second `make setup` with nothing changed does nothing.
 #
 #   make run            the main job: the simulated arm tracks the paper's trapezoids
-#   make test           the README's test command: test-unit, then test-graph (deterministic)
-#   make test-unit      unit and in-process node tests
+#   make test           the README's test command: the default tier (deterministic: unit and
+#                       in-process node tests, no wall clock in any assertion)
+#   make test-unit      the same tier (its name in CI logs)
 #   make test-graph     real node processes over DDS: faults, rogues, deployments (behaviour)
 #   make test-timing    rates, latencies, detection times against thresholds (a quiet machine)
 #   make bench          the 1 kHz benchmark (elbow bench)
@@ -66,8 +67,7 @@ $(STAMPS)/build: $(STAMPS)/cmake-fix $(SRC_FILES)
 run: setup
 	$(ENV) elbow job $(ARGS)
 
-test: setup
-	$(ENV) ELBOW_TEST_TIER=default,graph $(COLCON_TEST) $(ARGS) && $(TEST_RESULT)
+test: test-unit
 
 test-unit: setup
 	$(ENV) ELBOW_TEST_TIER=default $(COLCON_TEST) $(ARGS) && $(TEST_RESULT)

@@ -9,7 +9,7 @@ collect_ignore_glob = ['launch/*.launch.py']
 
 
 # modules here that start no process (pure formatting and file checks): the default tier
-NO_GRAPH = {'test_fault_table.py'}
+NO_GRAPH = {'test_fault_table.py', 'test_workspace.py'}
 
 
 def pytest_collection_modifyitems(config, items):

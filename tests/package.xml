@@ -24,6 +24,7 @@
   <test_depend>python3-numpy</test_depend>
   <test_depend>rclpy</test_depend>
   <test_depend>std_srvs</test_depend>
+  <test_depend>trajectory_msgs</test_depend>
   <test_depend>launch</test_depend>
 
   <export>
