@@ -15,6 +15,7 @@ import os
 
 import pytest
 
+from elbow_common.testing import dds_receive_threads
 from elbow_integration_tests import harness as fh
 
 
@@ -102,7 +103,7 @@ def _receive_threads_of_a_started_plant(env: dict) -> list[str]:
         graph.start([s for s in elbow_graph(deployment='processes') if s.name == fh.PLANT])
         # logged once the node (and so its participant, with every receive resource) exists
         graph.wait_for_log(fh.PLANT, 'waiting for the first valid command', timeout=30.0)
-        return fh.dds_receive_threads(graph.process(fh.PLANT).pid)
+        return dds_receive_threads(graph.process(fh.PLANT).pid)
 
 
 def test_user_data_never_goes_over_shared_memory(tmp_path, monkeypatch):

@@ -17,7 +17,9 @@ failure) is never the assertion: the tests assert what arrived, not when.
 from __future__ import annotations
 
 import os
+import re
 import time
+from pathlib import Path
 from typing import Callable, Sequence
 
 SPIN_CAP_S = 60.0  # only a hung test ends here; no behaviour is judged against it
@@ -74,6 +76,18 @@ class InProcess:
     def spin_once(self, timeout_s: float = 0.05) -> None:
         self.executor.spin_once(timeout_sec=timeout_s)
 
+    def call(self, node, srv_type, service: str, request):
+        """``request`` to ``service`` from ``node`` (a probe of this context), spinning one
+        callback at a time until the answer is there; returns it."""
+        client = node.create_client(srv_type, service)
+        try:
+            self.spin_until(client.service_is_ready, what=f'{service} ready')
+            future = client.call_async(request)
+            self.spin_until(future.done, what=f'{service} answered')
+            return future.result()
+        finally:
+            node.destroy_client(client)
+
     def spin_until(self, condition: Callable[[], object], what: str = 'the condition',
                    max_spins: int = 100000):
         """Spin one callback at a time until ``condition()`` is truthy; returns its value."""
@@ -99,3 +113,15 @@ class InProcess:
             node.destroy_node()
         self.executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=self.context)
+
+
+def dds_receive_threads(pid: int) -> list[str]:
+    """Fast DDS's receive threads of process ``pid``, by name: ``dds.udp.<port>`` per UDP
+    locator it listens on, ``dds.shm.<port>`` per shared-memory port it opened."""
+    names = []
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            names.append((task / 'comm').read_text().strip())
+        except FileNotFoundError:  # the thread ended meanwhile
+            pass
+    return sorted(n for n in names if re.fullmatch(r'dds\.(udp|shm)\.\d+', n))

@@ -84,20 +84,12 @@ class Bench:
         return self.duties[before]
 
     def call(self, service: str):
-        client = self.probe.create_client(Trigger, f'/{NAME}/{service}')
-        self.ros.spin_until(client.service_is_ready, what=f'~/{service}')
-        future = client.call_async(Trigger.Request())
-        self.ros.spin_until(future.done, what=f'~/{service} answered')
-        return future.result()
+        return self.ros.call(self.probe, Trigger, f'/{NAME}/{service}', Trigger.Request())
 
     def set_parameter(self, name, value_type, **value):
-        client = self.probe.create_client(SetParameters, f'/{NAME}/set_parameters')
-        self.ros.spin_until(client.service_is_ready, what='set_parameters')
         request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
             type=value_type, **value))])
-        future = client.call_async(request)
-        self.ros.spin_until(future.done, what='set_parameters answered')
-        return future.result().results[0]
+        return self.ros.call(self.probe, SetParameters, f'/{NAME}/set_parameters', request).results[0]
 
     def get_parameter(self, name):
         client = self.probe.create_client(GetParameters, f'/{NAME}/get_parameters')

@@ -8,10 +8,10 @@ import math
 import os
 import re
 import sys
-from pathlib import Path
 
 import pytest
 
+from elbow_common.testing import dds_receive_threads
 from elbow_tools.cli import format_message, parse_set_options, rate_statistics
 from elbow_tools.launcher import LaunchedGraph
 from process_helpers import ELBOW, FIXTURES
@@ -85,18 +85,6 @@ def test_echo_of_a_topic_that_never_comes_fails_in_one_line(launched):
     launched.start_process('echo', ELBOW + ['topic', 'echo', 'no_such_topic', '--timeout', '3'])
     assert launched.wait_exit('echo', 120) == 1
     assert launched.logs('echo')[-1] == 'elbow: error: /no_such_topic did not appear within 3 s'
-
-
-def dds_receive_threads(pid: int) -> list[str]:
-    """Fast DDS's receive threads of process ``pid``, by name: ``dds.udp.<port>`` per UDP
-    locator it listens on, ``dds.shm.<port>`` per shared-memory port it opened."""
-    names = []
-    for task in Path(f'/proc/{pid}/task').iterdir():
-        try:
-            names.append((task / 'comm').read_text().strip())
-        except FileNotFoundError:  # the thread ended meanwhile
-            pass
-    return sorted(n for n in names if re.fullmatch(r'dds\.(udp|shm)\.\d+', n))
 
 
 @pytest.mark.graph
