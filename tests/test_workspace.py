@@ -136,3 +136,18 @@ def test_the_declared_keys_are_ones_rosdep_knows():
         keys = {e.text for e in ET.parse(where / 'package.xml').getroot() if e.tag.endswith('depend')}
         third_party = {k for k in keys if re.match(r'python3-', k)}
         assert third_party <= set(ROSDEP_KEYS.values()), (package, third_party - set(ROSDEP_KEYS.values()))
+
+
+@pytest.mark.parametrize('package, where', list(_package_dirs()))
+def test_no_package_depends_on_one_above_it(package, where):
+    """DESIGN.md's order: a package's run-time elbow_* dependencies come before it (a test may
+    check against a package above, e.g. the supervisor against the driver's guard). With
+    test_package_xml_declares_every_import this holds for every import, so the controller
+    installs on the real arm without the simulator, even for its tests."""
+    root = ET.parse(where / 'package.xml').getroot()
+    runtime = {e.text for e in root if e.tag in ('depend', 'exec_depend', 'build_depend')}
+    mine = PACKAGES.index(package)
+    above = sorted(d for d in runtime if d in PACKAGES and PACKAGES.index(d) >= mine)
+    assert not above, f'{package} depends on {above}, listed after it'
+    if package == 'elbow_control':
+        assert 'elbow_plant_sim' not in {e.text for e in root}
