@@ -30,7 +30,8 @@ export ELBOW_DISTRO_SUFFIX := $(SUFFIX)
 VENV := .venv$(SUFFIX)
 STAMPS := .stamps$(SUFFIX)
 ENV := source env.sh &&
-SRC_FILES := $(shell find src tests -type f -not -path '*/__pycache__/*' -not -name '*.pyc' 2>/dev/null)
+# sources only: no caches (__pycache__, and the dot-directories pytest and hypothesis write)
+SRC_FILES := $(shell find src tests -type f -not -path '*/__pycache__/*' -not -path '*/.*' -not -name '*.pyc' 2>/dev/null)
 COLCON_TEST := colcon --log-base log$(SUFFIX) test --build-base build$(SUFFIX) \
   --install-base install$(SUFFIX) --executor sequential --event-handlers console_cohesion+ \
   summary+ --return-code-on-test-failure
