@@ -30,6 +30,8 @@ import launch_testing.actions  # noqa: E402
 import launch_testing.markers  # noqa: E402
 import pytest  # noqa: E402
 
+from elbow_bringup.graph import elbow_graph, process_of  # noqa: E402
+
 _WORK = tempfile.TemporaryDirectory(prefix='elbow_refused_')  # removed at exit
 TYPO_FILE = os.path.join(_WORK.name, 'typo.yaml')
 with open(TYPO_FILE, 'w') as f:
@@ -71,7 +73,10 @@ class TestFailure(unittest.TestCase):
         text = output_of(proc_output, typo_launch)
         self.assertIn(f'controller_node: error: {TYPO_FILE}: controller_node has no parameter kpp '
                       '(did you mean kp?)', text)
-        self.assertRegex(text, r'controller_node-\d+ exited with status 2')  # the handler's line
+        # the handler's line names the process that holds controller_node (the launch file's
+        # default deployment: a container)
+        holder = process_of(elbow_graph(visualize=False), 'controller_node')
+        self.assertRegex(text, rf'{holder}-\d+ exited with status 2')
 
     def test_a_bogus_profile_is_refused_with_the_choices(self, proc_info, proc_output):
         self.assertNotEqual(proc_info[bogus_launch].returncode, 0)

@@ -225,6 +225,11 @@ def elbow_graph(use_sim: bool = True, profile: str = 'trapezoid',
     return specs
 
 
+def process_of(specs: list[ProcessSpec], node: str) -> str:
+    """The name of the process of ``specs`` that holds ``node`` (itself, or a container)."""
+    return next(s.name for s in specs if any(n.name == node for n in s.nodes))
+
+
 def executor_and_qos(deployment: str, executor: str | None = None,
                      reliability: str | None = None) -> dict[str, dict]:
     """``parameters`` for ``elbow_graph`` that give every process ``executor`` (a process

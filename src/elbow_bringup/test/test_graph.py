@@ -15,7 +15,7 @@ import yaml
 
 from elbow_bringup.graph import (CONTAINER, DEFAULT_DEPLOYMENT, DEPLOYMENTS, LOOP_NODE_NAMES, NODE_NAMES, PROFILES,
                                  REFERENCE_STARTS, TOPIC_TYPES, ProcessSpec, elbow_graph,
-                                 executor_and_qos, namespace_of, overrides_yaml, realtime_file,
+                                 executor_and_qos, namespace_of, overrides_yaml, process_of, realtime_file,
                                  with_overrides_file)
 from elbow_common.node_main import process_params
 from elbow_common.parameter_files import load_ros_parameters
@@ -377,3 +377,10 @@ def test_visualize_false_leaves_the_visualizer_out(launch_file):
 def test_a_bad_run_time_is_refused_in_one_line(launch_file, run_time):
     with pytest.raises(ValueError, match='run_time'):
         actions_for(launch_file, run_time=run_time)
+
+
+def test_process_of_names_the_process_that_holds_a_node():
+    assert process_of(elbow_graph(deployment='processes'), 'controller_node') == 'controller_node'
+    assert process_of(elbow_graph(deployment='container'), 'controller_node') == CONTAINER
+    assert process_of(elbow_graph(deployment='container'), 'plant_sim_node') == 'plant_sim_node'
+    assert process_of(elbow_graph(), 'plant_sim_node') == CONTAINER
