@@ -14,6 +14,7 @@ while the context is still up, so it can still command the valves shut before it
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import sys
 import time
@@ -31,6 +32,12 @@ from elbow_common.dds import Presigned, use_dds_profile
 from elbow_common.names import GRAPH_NODE_NAMES
 from elbow_common.params import ConfigError, Param
 from elbow_common.parameter_files import check_parameter_files, node_identity, unknown_sections
+
+#: once a stop was asked for, the nodes' last words and rclpy's teardown must be over within
+#: this [s]; a process stuck past it prints every thread's stack and exits 1 (faulthandler's
+#: watchdog is a C thread: it fires even if the stuck call holds the GIL), instead of waiting
+#: for launch's SIGKILL with nothing said
+SHUTDOWN_WATCHDOG_S = 3.0
 
 _ARGS: dict[int, list[str]] = {}
 
@@ -192,6 +199,7 @@ def _run(factories, argv, composed: bool) -> int:
         return 2
     stop = StopSignals().__enter__()  # held until the process ends
     nodes: list[ElbowNode] = []
+    executor = None
     scheduling = None
     current = label  # the node being built, to name it in a start-up error
     try:
@@ -226,10 +234,17 @@ def _run(factories, argv, composed: bool) -> int:
                 break
         return 0
     finally:
-        if scheduling is not None:
-            scheduling.release()
-        for node in reversed(nodes):
-            if context.ok():
-                node.close()
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        faulthandler.dump_traceback_later(SHUTDOWN_WATCHDOG_S, exit=True)
+        try:
+            if scheduling is not None:
+                scheduling.release()
+            for node in reversed(nodes):  # last words (valves closed) while all can publish
+                if context.ok():
+                    node.close()
+            if executor is not None:  # no callback runs into a node being destroyed
+                executor.shutdown(timeout_sec=1.0)
+            for node in reversed(nodes):
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)
+        finally:
+            faulthandler.cancel_dump_traceback_later()
