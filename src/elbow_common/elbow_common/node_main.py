@@ -183,6 +183,16 @@ def run_composed(node_factories: Sequence[Callable[..., ElbowNode]], argv=None) 
     return _run(list(node_factories), argv, composed=True)
 
 
+def _arm_shutdown_watchdog() -> bool:
+    """Arm the teardown bound (SHUTDOWN_WATCHDOG_S) on the process's real stderr; False where
+    there is no file descriptor to write the stacks to (a test capturing stderr)."""
+    try:
+        faulthandler.dump_traceback_later(SHUTDOWN_WATCHDOG_S, exit=True, file=sys.__stderr__)
+    except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation is an OSError
+        return False
+    return True
+
+
 def _run(factories, argv, composed: bool) -> int:
     argv = sys.argv if argv is None else argv
     label = 'elbow_container' if composed else getattr(factories[0], 'node_name', 'elbow')
@@ -234,7 +244,7 @@ def _run(factories, argv, composed: bool) -> int:
                 break
         return 0
     finally:
-        faulthandler.dump_traceback_later(SHUTDOWN_WATCHDOG_S, exit=True)
+        watchdog = _arm_shutdown_watchdog()
         try:
             if scheduling is not None:
                 scheduling.release()
@@ -247,4 +257,5 @@ def _run(factories, argv, composed: bool) -> int:
                 node.destroy_node()
             rclpy.try_shutdown(context=context)
         finally:
-            faulthandler.cancel_dump_traceback_later()
+            if watchdog:
+                faulthandler.cancel_dump_traceback_later()

@@ -1,6 +1,8 @@
 """A minimal elbow node for elbow_common's process-level tests (run as a script)."""
 
+import os
 import sys
+import time
 
 from elbow_common.node_main import ElbowNode, run
 from elbow_common.params import Param
@@ -23,6 +25,7 @@ class ProbeNode(ElbowNode):
 
     def close(self):
         print('probe closing', flush=True)
+        time.sleep(float(os.environ.get('PROBE_CLOSE_HANG_S', '0')))  # a close() that sticks
 
 
 if __name__ == '__main__':

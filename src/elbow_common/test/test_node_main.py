@@ -1,6 +1,7 @@
 """The one main loop: start-up problems end the process with one line and status 2; SIGINT
 ends it with status 0 after each node's close()."""
 
+import os
 import re
 import signal
 import subprocess
@@ -60,6 +61,26 @@ def test_sigint_ends_cleanly_after_close():
             proc.kill()
     assert proc.returncode == 0, err
     assert 'probe closing' in out
+
+
+def test_a_teardown_that_sticks_prints_the_stacks_and_exits_1():
+    """close() hangs for 600 s: the shutdown watchdog (SHUTDOWN_WATCHDOG_S, 3 s) ends the
+    process with status 1 and every thread's stack on stderr, the stuck call in it."""
+    proc = subprocess.Popen([sys.executable, str(PROBE)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
+                            env={**os.environ, 'PROBE_CLOSE_HANG_S': '600'})
+    try:
+        for line in proc.stderr:
+            if 'probe up' in line:
+                break
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)  # the watchdog, long before the hang ends
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, err
+    assert 'probe closing' in out
+    assert 'Timeout' in err and 'in close' in err, err
 
 
 def test_a_section_for_the_node_under_its_own_name_is_fine(tmp_path):
