@@ -77,7 +77,7 @@ test-graph: setup
 	$(ENV) ELBOW_TEST_TIER=graph $(COLCON_TEST) $(ARGS) && $(TEST_RESULT)
 
 test-timing: setup
-	$(ENV) ELBOW_TEST_TIER=timing $(COLCON_TEST) $(ARGS) && $(TEST_RESULT) --verbose
+	$(ENV) ELBOW_TEST_TIER=timing $(COLCON_TEST) --pytest-args -rP $(ARGS) && $(TEST_RESULT) --verbose
 
 bench: setup
 	$(ENV) elbow bench $(ARGS)
