@@ -34,9 +34,18 @@ class Diagnostics:
     # report waits for the end of the node's cycle, the idle time before the next sample;
     # with no cycle for LOOP_IDLE_S the timer sends it itself.
     LOOP_IDLE_S = 0.05
+    # Nodes sharing a process and a thread (the container) share its cycles too: their
+    # reports, due at the same instant, sent in one cycle made it 1.2-1.5 ms long and the
+    # next sensor tick late by a whole period (measured: the late ticks lined up on the
+    # report times). A report at the end of a cycle waits until the process's last one is
+    # REPORT_SPACING_S old: at most one report every few cycles.
+    REPORT_SPACING_S = 0.003
+    _last_cycle_report = -math.inf  # per process: monotonic time of the last one sent
 
-    def __init__(self, node: Node, period_s: float, hardware_id: str = 'elbow'):
+    def __init__(self, node: Node, period_s: float, hardware_id: str = 'elbow',
+                 monotonic: Callable[[], float] = time.monotonic):
         self._node = node
+        self._monotonic = monotonic
         self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.name = node.get_name()
         self.hardware_id = hardware_id
@@ -52,10 +61,12 @@ class Diagnostics:
         self.on_report: list[Callable[[], None]] = []
         self._due = False
         self._cycle_seen = -math.inf  # monotonic time of the last end_of_cycle()
-        node.create_timer(period_s, self._on_timer)
+        node.create_timer(period_s, self.on_period)
 
-    def _on_timer(self):
-        if self._due or time.monotonic() - self._cycle_seen >= self.LOOP_IDLE_S:
+    def on_period(self):
+        """The report timer's callback: report now if no loop runs (or the last one never
+        found a cycle's end), else at the end of the node's next cycle."""
+        if self._due or self._monotonic() - self._cycle_seen >= self.LOOP_IDLE_S:
             self._due = False
             self._periodic_report()
         else:
@@ -68,9 +79,10 @@ class Diagnostics:
 
     def end_of_cycle(self):
         """Call at the end of a loop callback, after its output went out: a report that
-        fell due during the cycle is sent now."""
-        self._cycle_seen = time.monotonic()
-        if self._due:
+        fell due during the cycle is sent now (or at a later cycle's end: REPORT_SPACING_S)."""
+        now = self._cycle_seen = self._monotonic()
+        if self._due and now - Diagnostics._last_cycle_report >= self.REPORT_SPACING_S:
+            Diagnostics._last_cycle_report = now
             self._due = False
             self._periodic_report()
 

@@ -30,6 +30,7 @@ from rclpy.task import Future
 from elbow_common import realtime
 from elbow_common.dds import Presigned, use_dds_profile
 from elbow_common.names import GRAPH_NODE_NAMES
+from elbow_common.pacing import CyclePacer, TimerSchedule
 from elbow_common.params import ConfigError, Param
 from elbow_common.parameter_files import check_parameter_files, node_identity, unknown_sections
 
@@ -38,6 +39,8 @@ from elbow_common.parameter_files import check_parameter_files, node_identity, u
 #: watchdog is a C thread: it fires even if the stuck call holds the GIL), instead of waiting
 #: for launch's SIGKILL with nothing said
 SHUTDOWN_WATCHDOG_S = 3.0
+#: the longest the main loop spins before it looks at the stop flag again [s]
+IDLE_SLICE_S = 0.1
 
 _ARGS: dict[int, list[str]] = {}
 
@@ -81,6 +84,12 @@ def process_params() -> list[Param]:
         Param('executor', 'events', 'rclpy executor: events (rclpy.experimental.EventsExecutor, '
               'lower callback overhead) or single_threaded', choices=('events', 'single_threaded'),
               read_only=True),
+        Param('timer_pacing', 'main_loop', 'what runs the nodes\' timers (a driver\'s sensor '
+              'cycle, reference_node\'s publishing, watchdogs, diagnostics): main_loop = the '
+              'process\'s main loop waits in the executor until the next deadline and runs it '
+              'on the executor thread (one wake-up per cycle); ros_timer = rclpy timers (under '
+              'use_sim_time always: they follow /clock)',
+              choices=('main_loop', 'ros_timer'), read_only=True),
     ] + realtime.realtime_params()
 
 
@@ -124,16 +133,54 @@ class ElbowNode(Node):
 
     def __init__(self, name: str, params: list[Param], *, standalone: bool = True, **node_options):
         from elbow_common.ros_parameters import declare_parameters
+        self.node_timers: list[NodeTimer] = []  # what the main loop may take over
         super().__init__(name, **node_options)
         self.params = declare_parameters(self, params + (process_params() if standalone else []))
         self.clock = NodeClock(self)
 
-    def create_timer(self, timer_period_sec, callback, *args, **kwargs):
-        """rclpy's, with the callback's signature worked out once (``dds.Presigned``)."""
-        return super().create_timer(timer_period_sec, Presigned(callback), *args, **kwargs)
+    def create_timer(self, timer_period_sec, callback, *args, **kwargs) -> 'NodeTimer':
+        """A periodic callback: an rclpy timer (any executor runs it) that the process's main
+        loop takes over where ``timer_pacing`` says so (``NodeTimer``)."""
+        timer = NodeTimer(self, timer_period_sec, callback, *args, **kwargs)
+        self.node_timers.append(timer)
+        return timer
 
     def close(self) -> None:
         """Called once at shutdown while the context is still up (valves closed here)."""
+
+
+class NodeTimer:
+    """An ElbowNode's timer: an rclpy timer, with the callback's signature worked out once
+    (``dds.Presigned``), until ``take_over`` hands it to the main loop (a ``CyclePacer`` on
+    the monotonic clock, elbow_common.pacing says why). ``timer_period_ns`` follows both."""
+
+    def __init__(self, node: Node, period_s: float, callback, *args, **kwargs):
+        self.callback = callback
+        self._node = node
+        self._ros = Node.create_timer(node, period_s, Presigned(callback), *args, **kwargs)
+        self._pacer: CyclePacer | None = None
+        # a timer on a clock of its own (or with other options) stays rclpy's
+        self.can_take_over = not args and not kwargs
+
+    @property
+    def timer_period_ns(self) -> int:
+        if self._pacer is not None:
+            return round(self._pacer.period_s * 1e9)
+        return self._ros.timer_period_ns
+
+    @timer_period_ns.setter
+    def timer_period_ns(self, value: int) -> None:
+        if self._pacer is not None:
+            self._pacer.set_period(value * 1e-9)
+        else:
+            self._ros.timer_period_ns = value
+
+    def take_over(self, monotonic=time.monotonic) -> CyclePacer:
+        """The rclpy timer destroyed, the same period and callback as a pacer."""
+        self._pacer = CyclePacer(self._ros.timer_period_ns * 1e-9, self.callback, monotonic)
+        self._node.destroy_timer(self._ros)
+        self._ros = None
+        return self._pacer
 
 
 class _ContainerNode(ElbowNode):
@@ -183,6 +230,16 @@ def run_composed(node_factories: Sequence[Callable[..., ElbowNode]], argv=None) 
     return _run(list(node_factories), argv, composed=True)
 
 
+def take_over_timers(nodes, pacing: str) -> list[CyclePacer]:
+    """The main loop's pacers of the nodes' timers (``NodeTimer.take_over``) for
+    ``timer_pacing`` main_loop; none for ros_timer, and none of a node under use_sim_time
+    (its timers follow /clock, which only rclpy's can)."""
+    if pacing != 'main_loop':
+        return []
+    return [timer.take_over() for node in nodes if not node.get_clock().ros_time_is_active
+            for timer in node.node_timers if timer.can_take_over]
+
+
 def _arm_shutdown_watchdog() -> bool:
     """Arm the teardown bound (SHUTDOWN_WATCHDOG_S) on the process's real stderr; False where
     there is no file descriptor to write the stacks to (a test capturing stderr)."""
@@ -225,6 +282,7 @@ def _run(factories, argv, composed: bool) -> int:
         except (ConfigError, OSError, ValueError) as exc:
             print(f'{current}: error: {exc}', file=sys.stderr)
             return 2
+        pacers = take_over_timers(nodes, process['timer_pacing'])
         executor = _executor(process['executor'], context)
         for node in nodes:
             executor.add_node(node)
@@ -234,12 +292,21 @@ def _run(factories, argv, composed: bool) -> int:
         except ConfigError as exc:
             print(f'{label}: error: {exc}', file=sys.stderr)
             return 2
-        # spin in the executor's own loop (C++ for the EventsExecutor), back here every 0.1 s
-        # to look at the stop flag: one spin_once per event from Python costs ~15 us each
+        # spin in the executor's own loop (C++ for the EventsExecutor) until the next timer is
+        # due (TimerSchedule), and at least every IDLE_SLICE_S to look at the stop flag: one
+        # spin_once per event from Python costs ~15 us each. A spin whose deadline is past
+        # still runs every event queued, then returns: no timer starves the subscriptions.
+        # Both executors raise ExternalShutdownException once the context is shut down; the
+        # context's shutdown callback ends the loop where a spin returns without looking.
         never = Future()
-        while not stop and context.ok():
+        context.on_shutdown(never.cancel)
+        schedule = TimerSchedule(pacers)
+        monotonic = time.monotonic  # the pacers' clock
+        while not stop and not never.cancelled():
+            timeout = min(IDLE_SLICE_S, max(0.0, schedule.next_wake() - monotonic()))
             try:
-                executor.spin_until_future_complete(never, timeout_sec=0.1)
+                executor.spin_until_future_complete(never, timeout_sec=timeout)
+                schedule.run_due(monotonic())
             except ExternalShutdownException:
                 break
         return 0

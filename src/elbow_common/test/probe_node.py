@@ -22,6 +22,13 @@ class ProbeNode(ElbowNode):
     def __init__(self, *, standalone: bool = True, **node_options):
         super().__init__(self.node_name, PARAMS, standalone=standalone, **node_options)
         self.get_logger().info(f'probe up: gain={self.params["gain"]!r} count={self.params["count"]!r}')
+        self.ticks = 0
+        self.create_timer(0.002, self.tick)
+
+    def tick(self):
+        self.ticks += 1
+        if self.ticks == 3:  # which timers rclpy still runs, once the main loop has started
+            print(f'probe tick 3: rclpy timers {len(list(self.timers))}', flush=True)
 
     def close(self):
         print('probe closing', flush=True)

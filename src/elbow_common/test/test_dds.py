@@ -67,5 +67,7 @@ def test_an_elbow_nodes_timer_calls_its_callback_with_a_signature_worked_out_onc
         node = ros.add(Ticker(context=ros.context))
         ros.spin_until(lambda: node.ticks >= 3, 'three ticks')
         # what rclpy inspects at every call: no parameters, so no TimerInfo, and no work
-        assert inspect.signature(node.timer.callback).parameters == {}
-        assert node.timer.callback.callback == node.tick
+        (timer,) = list(node.timers)  # rclpy's own, under the NodeTimer a test's executor runs
+        assert inspect.signature(timer.callback).parameters == {}
+        assert timer.callback.callback == node.tick
+        assert node.timer.timer_period_ns == 1_000_000

@@ -28,3 +28,30 @@ def test_the_level_arrives_as_set(level):
         values = {kv.key: kv.value for kv in status.values}
         assert values['rejected_bad_thing'] == '1' and values['rejected_total'] == '1'
         assert values['figure'] == '1.25' and status.hardware_id == 'elbow' and status.name == 'diag_source'
+
+
+def test_reports_due_together_in_one_process_go_out_in_different_cycles():
+    """Loop nodes of one process report at the ends of their cycles, REPORT_SPACING_S
+    apart: due at once, they would make one cycle too long for the next sensor tick."""
+    t = [1e9]  # later than any report another test sent on the real clock (process-wide)
+    with InProcess() as ros:
+        node = ros.probe('diag_spacing')
+        sent = []
+        pair = [Diagnostics(node, 10.0, monotonic=lambda: t[0]) for _ in range(2)]
+        for i, diagnostics in enumerate(pair):
+            diagnostics.on_report.append(lambda i=i: sent.append((i, t[0])))
+            diagnostics.end_of_cycle()   # a loop is running
+            diagnostics.on_period()      # both fall due in the same cycle...
+        assert sent == []                # ...and wait for the end of it
+        for diagnostics in pair:
+            diagnostics.end_of_cycle()
+        assert sent == [(0, 1e9)]      # one report in this cycle
+        t[0] += 0.001
+        pair[1].end_of_cycle()
+        assert sent == [(0, 1e9)]      # the next cycle is too soon
+        t[0] += Diagnostics.REPORT_SPACING_S
+        pair[1].end_of_cycle()
+        assert sent == [(0, 1e9), (1, t[0])]
+        t[0] += Diagnostics.LOOP_IDLE_S  # no cycle any more: the timer reports itself
+        pair[0].on_period()
+        assert sent[-1] == (0, t[0])

@@ -100,3 +100,42 @@ def test_a_section_for_the_node_under_its_own_name_is_fine(tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=30)
+
+
+@pytest.mark.parametrize('pacing, rclpy_timers', [(None, 0), ('ros_timer', 1)])
+def test_the_main_loop_runs_the_nodes_timers_itself_unless_told_not_to(pacing, rclpy_timers):
+    args = ['--ros-args', '-p', f'timer_pacing:={pacing}'] if pacing else []
+    proc = subprocess.Popen([sys.executable, str(PROBE), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        for line in proc.stdout:
+            if 'probe tick 3' in line:
+                break
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert line.strip() == f'probe tick 3: rclpy timers {rclpy_timers}', err
+    assert proc.returncode == 0, err
+
+
+def test_a_node_on_sim_time_keeps_rclpy_timers_and_a_taken_timer_follows_its_period():
+    from elbow_common.node_main import ElbowNode, take_over_timers
+    from elbow_common.testing import InProcess
+    from rclpy.parameter import Parameter
+
+    with InProcess() as ros:
+        sim = ElbowNode('sim_timed', [], standalone=False, context=ros.context,
+                        parameter_overrides=[Parameter('use_sim_time', value=True)])
+        sim.create_timer(0.01, lambda: None)
+        assert take_over_timers([sim], 'main_loop') == [] and len(list(sim.timers)) == 1
+        wall = ElbowNode('wall_timed', [], standalone=False, context=ros.context)
+        timer = wall.create_timer(0.01, lambda: None)
+        assert take_over_timers([wall], 'ros_timer') == [] and len(list(wall.timers)) == 1
+        (pacer,) = take_over_timers([wall], 'main_loop')
+        assert list(wall.timers) == [] and pacer.period_s == pytest.approx(0.01)
+        timer.timer_period_ns = 20_000_000  # what controller_node does when its timeout changes
+        assert pacer.period_s == pytest.approx(0.02) and timer.timer_period_ns == 20_000_000
+        for node in (sim, wall):
+            node.destroy_node()

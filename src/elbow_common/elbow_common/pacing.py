@@ -1,0 +1,82 @@
+"""The periodic callbacks of a process's main loop: a fixed period on the monotonic clock,
+with rcl timers' catch-up rule. No ROS import: ``elbow_common.node_main`` drives them between
+executor spins, tests drive them with their own clock.
+
+Why the main loop keeps the nodes' timers and not rclpy: under
+rclpy.experimental.EventsExecutor a timer is watched by a thread of its own, which wakes at
+the deadline, hands the callback to the executor thread and wakes again once it has run
+(about three thread wake-ups per expiry, measured: docs/performance.md), and preempts the
+executor thread when that is busy. The main loop instead waits in the executor itself until
+the next deadline and runs the callback on the executor thread: one wake-up per expiry.
+ros2_control's controller manager keeps its read/update/write loop on a clock of its own
+for the same reason.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable
+
+
+class CyclePacer:
+    """Calls ``callback`` once per ``period_s``, on a grid that starts one period after
+    construction. A call that comes late does not shift the grid; when whole periods were
+    missed they are skipped, not made up (``skipped`` counts them), as an rcl timer does."""
+
+    def __init__(self, period_s: float, callback: Callable[[], None],
+                 monotonic: Callable[[], float] = time.monotonic):
+        if not period_s > 0.0:
+            raise ValueError(f'cycle period must be > 0 s, got {period_s!r}')
+        self.period_s = float(period_s)
+        self.callback = callback
+        self._monotonic = monotonic
+        #: when the next call is due [s, on ``monotonic``]
+        self.next_due = monotonic() + self.period_s
+        self.skipped = 0
+
+    def set_period(self, period_s: float) -> None:
+        """A new period, from the next call on (the one due keeps its time), as rcl's."""
+        if not period_s > 0.0:
+            raise ValueError(f'cycle period must be > 0 s, got {period_s!r}')
+        self.period_s = float(period_s)
+
+    def wait_s(self) -> float:
+        """Seconds until the next call is due (0 when it is due now)."""
+        return max(0.0, self.next_due - self._monotonic())
+
+    def run_if_due(self, now: float | None = None) -> bool:
+        """Call the callback if its time has come (``now``: the clock read by the caller);
+        True if it was called."""
+        if now is None:
+            now = self._monotonic()
+        if now < self.next_due:
+            return False
+        missed = int((now - self.next_due) // self.period_s)
+        self.skipped += missed
+        self.next_due += (missed + 1) * self.period_s
+        self.callback()
+        return True
+
+
+class TimerSchedule:
+    """The pacers of one process's main loop: when to wake, and what to run then (every
+    pacer due, the fastest first: a driver's sensor cycle is the loop's clock).
+
+    Tried and left out: running the slower pacers (100 Hz publishing, watchdogs, reports)
+    in the cycle's idle time instead of at their own deadlines, to save their wake-ups. It
+    costs a second executor spin per cycle, and it measured no better (docs/performance.md)."""
+
+    def __init__(self, pacers: list[CyclePacer]):
+        self.pacers = sorted(pacers, key=lambda pacer: pacer.period_s)
+
+    def next_wake(self) -> float:
+        """When the loop must wake next [s, monotonic]; inf with nothing to pace."""
+        return min([pacer.next_due for pacer in self.pacers], default=math.inf)
+
+    def run_due(self, now: float) -> int:
+        """Run every pacer due at ``now``; how many ran."""
+        ran = 0
+        for pacer in self.pacers:
+            ran += pacer.run_if_due(now)
+        return ran
