@@ -145,8 +145,17 @@ class Profile:
         return np.stack(np.broadcast_arrays(theta, phi), axis=-1)
 
     def __call__(self, t: float) -> tuple[float, float]:
+        if type(t) is float or type(t) is int:  # the node's path: one stamp, no numpy
+            if not math.isfinite(t):
+                raise ReferenceError(f'{type(self).__name__}: t must be finite; got {float(t)}')
+            return self._at(float(t))
         if np.ndim(t) != 0:
             raise ReferenceError(f'{type(self).__name__}: call with one time; use sample() for arrays')
+        return self._at(t)
+
+    def _at(self, t) -> tuple[float, float]:
+        """(theta, phi) at one finite time; a subclass may give a scalar twin of ``_eval``
+        (numpy on one element costs ~70 us, a 1 kHz budget's worth)."""
         theta, phi = self.sample(t)
         return float(theta), float(phi)
 
@@ -196,6 +205,30 @@ class _TrapAxis:
         value = np.clip(value, min(a, p), max(a, p))
         return np.where(active, value, a)
 
+    def at(self, t: float) -> float:
+        """``eval`` at one time, in plain floats: the same operations in the same order, so
+        the same value to the last bit (tested against ``eval``)."""
+        u = t - self.delay
+        period = self.period
+        if period > 0.0:
+            k = math.floor(u / period)
+            tau = min(max(u - k * period, 0.0), period)
+        else:
+            k, tau = 0, math.inf
+        a, p = self.start, self.plateau
+        if u < 0.0 or (self.repeats and k >= self.repeats):
+            return a
+        r, h, f = self.rise, self.hold, self.fall
+        if tau < r:  # then r > 0
+            value = a + (p - a) * (tau / r)
+        elif tau < r + h:
+            value = p
+        elif tau < r + h + f:  # then f > 0
+            value = p + (a - p) * ((tau - r - h) / f)
+        else:
+            value = a
+        return min(max(value, min(a, p)), max(a, p))
+
 
 class Trapezoid(Profile):
     """Trapezoids on both axes: rest at ``start`` for ``delay``, ramp to ``plateau`` in
@@ -236,6 +269,11 @@ class Trapezoid(Profile):
 
     def _eval(self, t):
         return self.axes[0].eval(t), self.axes[1].eval(t)
+
+    def _at(self, t):
+        if type(t) is not float:
+            return super()._at(t)
+        return self.axes[0].at(t), self.axes[1].at(t)
 
     @property
     def duration(self) -> float:

@@ -58,6 +58,32 @@ def test_sample_matches_call_and_keeps_shape():
         prof(np.array([1.0, 2.0]))
 
 
+@pytest.mark.parametrize('kw', [
+    dict(refs.PAPER_TRAPEZOID),
+    dict(start=(0.0, 0.5), plateau=(0.5, 1.0), rise_time=(0.0, 2.0), hold_time=1.0,
+         fall_time=0.0, rest_time=1.0),                                    # steps, per axis
+    dict(start=(R(30), R(80)), plateau=(R(-20), R(5)), rise_time=0.7, hold_time=0.0,
+         fall_time=1.3, rest_time=0.0, delay=(0.2, 0.9), repeats=0),      # down, forever
+    dict(start=(0.1, 0.2), plateau=(0.3, 0.4), rise_time=0.0, hold_time=0.0, fall_time=0.0,
+         rest_time=0.0, repeats=3),                                       # a zero period
+])
+def test_one_stamp_takes_the_scalar_path_and_gives_the_vectorised_value_to_the_bit(kw):
+    """reference_node evaluates one stamp per publish: that path is plain floats (numpy on
+    one element cost ~70 us); it must be the same function as sample(), exactly."""
+    prof = Trapezoid(**kw)
+    knots = [0.0]
+    for ax in prof.axes:
+        edges = np.cumsum([ax.delay, ax.rise, ax.hold, ax.fall, ax.rest])
+        for k in range(4):
+            knots += list(edges + k * ax.period)
+    t = np.concatenate([np.linspace(-1.0, 40.0, 4001), np.random.default_rng(7).uniform(-2, 60, 3000),
+                        knots, np.nextafter(knots, np.inf), np.nextafter(knots, -np.inf)])
+    vectorised = prof.sample(t)
+    scalar = np.array([prof(float(x)) for x in t])
+    assert np.array_equal(scalar, vectorised)
+    assert type(prof(1.5)[0]) is float and prof(2) == prof(2.0)  # an int stamp too
+
+
 def test_trapezoid_repeats_and_forever():
     kw = dict(start=(0.0, R(10)), plateau=(R(20), R(30)), rise_time=1.0, hold_time=1.0,
               fall_time=1.0, rest_time=1.0, delay=0.5)
