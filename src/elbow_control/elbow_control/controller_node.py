@@ -21,6 +21,7 @@ from elbow_common.params import Param
 from elbow_common.qos import STATE_DEPTH, qos_params, stream_qos
 from elbow_common.stamps import Decimator, split_ns
 from elbow_common.wire import Encoder, MalformedMessage, decode
+from elbow_control.controller_state import ControllerStateEncoder
 from elbow_control.supervisor import MODE_NAMES, ControllerSupervisor, Cycle, controller_params
 from elbow_fk import kinematics
 
@@ -52,8 +53,7 @@ class ControllerNode(ElbowNode):
             Topics.MEASURED_ANGLES, Topics.REFERENCE_ANGLES)
         p.on_change(self._parameter_changed)
         self._encoder = Encoder(BASE_FRAME)
-        self._state = ControllerState()
-        self._state.header.frame_id = BASE_FRAME
+        self._state_encoder = ControllerStateEncoder(BASE_FRAME)
         self._state_due = Decimator(p['state_rate_hz'])
         self.received = {'measurements': 0, 'references': 0}  # samples, valid or not
 
@@ -124,31 +124,8 @@ class ControllerNode(ElbowNode):
         f1, f2 = cycle.duty
         self._duty_pub.publish(self._encoder.encode(cycle.sec, cycle.nanosec, f1, f2))
         if self._state_due.due(cycle.sec, cycle.nanosec) or cycle.mode_changed:
-            self._state_pub.publish(self._fill_state(cycle))
+            self._state_pub.publish(self._state_encoder.encode(cycle))
         self._report()
-
-    def _fill_state(self, cycle: Cycle) -> ControllerState:
-        # every field is written each time, the arrays in place (no new numpy arrays)
-        state = self._state
-        state.header.stamp.sec, state.header.stamp.nanosec = cycle.sec, cycle.nanosec
-        state.mode = cycle.mode
-        state.reference_theta, state.reference_phi = cycle.reference or (0.0, 0.0)
-        state.measured_theta, state.measured_phi = cycle.measured or (0.0, 0.0)
-        out = cycle.law
-        p, i, d, u = state.p_term, state.i_term, state.d_term, state.duty
-        if out is None:
-            for array in (state.reference_length, state.measured_length, state.error, p, i, d, u):
-                array[0] = array[1] = 0.0
-            state.saturated = [False, False]
-            return state
-        state.reference_length[:] = out.reference_length
-        state.measured_length[:] = out.measured_length
-        state.error[:] = out.error
-        a, b = out.pid
-        p[0], p[1], i[0], i[1], d[0], d[1] = a.p, b.p, a.i, b.i, a.d, b.d
-        u[0], u[1] = out.duty
-        state.saturated = [bool(a.saturated), bool(b.saturated)]
-        return state
 
     def _report(self):
         level, message = self.supervisor.status

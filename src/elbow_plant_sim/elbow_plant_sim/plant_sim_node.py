@@ -18,6 +18,7 @@ from elbow_common.node_main import run
 from elbow_common.params import Param
 from elbow_common.names import BASE_FRAME
 from elbow_common.stamps import Decimator
+from elbow_common.wire import Encoder
 from elbow_driver.driver_node import DriverNode
 from elbow_fk.kinematics import Geometry, check_workspace
 from elbow_plant_sim.hydraulics import MODEL_PARAMS, HydraulicPlant, PlantParams
@@ -81,8 +82,7 @@ class PlantSimNode(DriverNode):
         rate = self.params['truth_rate_hz']
         self._truth_due = Decimator(rate) if rate > 0 else None
         self._truth_pub = self.create_publisher(ElbowAngles, '~/true_angles', 10)
-        self._truth = ElbowAngles()
-        self._truth.header.frame_id = BASE_FRAME
+        self._truth_encoder = Encoder(BASE_FRAME)
         self.params.on_change(self._on_change)
 
     def _on_change(self, name, old, new):
@@ -92,10 +92,7 @@ class PlantSimNode(DriverNode):
     def after_sample(self, sec: int, nanosec: int) -> None:
         if self._truth_due is not None and self._truth_due.due(sec, nanosec):
             theta, phi = self.arm.plant.pose  # the pose the sample was read at
-            msg = self._truth
-            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-            msg.theta, msg.phi = float(theta), float(phi)
-            self._truth_pub.publish(msg)
+            self._truth_pub.publish(self._truth_encoder.encode(sec, nanosec, float(theta), float(phi)))
 
 
 def main(argv=None):
