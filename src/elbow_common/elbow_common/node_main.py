@@ -15,6 +15,7 @@ while the context is still up, so it can still command the valves shut before it
 from __future__ import annotations
 
 import faulthandler
+import gc
 import signal
 import sys
 import time
@@ -298,6 +299,10 @@ def _run(factories, argv, composed: bool) -> int:
         # still runs every event queued, then returns: no timer starves the subscriptions.
         # Both executors raise ExternalShutdownException once the context is shut down; the
         # context's shutdown callback ends the loop where a spin returns without looking.
+        # Everything the nodes allocated to start (imports, the model, ~60k objects) lives as
+        # long as the process: frozen, a full collection no longer walks it (one took 37 ms
+        # in a 1 kHz plant_sim_node, measured: docs/performance.md).
+        gc.freeze()
         never = Future()
         context.on_shutdown(never.cancel)
         schedule = TimerSchedule(pacers)

@@ -1,5 +1,6 @@
 """A minimal elbow node for elbow_common's process-level tests (run as a script)."""
 
+import gc
 import os
 import sys
 import time
@@ -27,8 +28,9 @@ class ProbeNode(ElbowNode):
 
     def tick(self):
         self.ticks += 1
-        if self.ticks == 3:  # which timers rclpy still runs, once the main loop has started
+        if self.ticks == 3:  # what the main loop has done by now
             print(f'probe tick 3: rclpy timers {len(list(self.timers))}', flush=True)
+            print(f'probe frozen objects {gc.get_freeze_count()}', flush=True)
 
     def close(self):
         print('probe closing', flush=True)

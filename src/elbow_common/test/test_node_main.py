@@ -118,6 +118,9 @@ def test_the_main_loop_runs_the_nodes_timers_itself_unless_told_not_to(pacing, r
             proc.kill()
     assert line.strip() == f'probe tick 3: rclpy timers {rclpy_timers}', err
     assert proc.returncode == 0, err
+    # the start-up heap is frozen: a full collection no longer stalls the loop for 40 ms
+    frozen = int(out.split('probe frozen objects ')[1].split()[0])
+    assert frozen > 10_000, out
 
 
 def test_a_node_on_sim_time_keeps_rclpy_timers_and_a_taken_timer_follows_its_period():
