@@ -4,15 +4,22 @@ message, counters of rejected input by reason, and the node's own figures."""
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections import Counter
 from typing import Callable
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from elbow_common.params import Param
+from elbow_common.stamps import split_ns
+from elbow_common.wire import CDR_LE
 from elbow_common.status import ERROR, OK, WARN  # noqa: F401  (re-exported for nodes)
+
+
+_STAMP = struct.Struct('<iI')
+_U32 = struct.Struct('<I')
 
 
 def diagnostics_params() -> list[Param]:
@@ -108,9 +115,6 @@ class Diagnostics:
                                         throttle_duration_sec=1.0)
 
     def publish(self):
-        # the octet field takes bytes: rclpy converts a plain int to garbage on the wire
-        status = DiagnosticStatus(level=bytes([self.level]), name=self.name, message=self.message,
-                                  hardware_id=self.hardware_id)
         values = {f'rejected_{k}': v for k, v in sorted(self.rejected.items())}
         values['rejected_total'] = sum(self.rejected.values())
         for key, value in self.values.items():
@@ -119,10 +123,44 @@ class Diagnostics:
                 values.update({f'{key}_{k}': v for k, v in value.items()})
             else:
                 values[key] = value
-        status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self._node.get_clock().now().to_msg()
-        self._pub.publish(msg)
+        sec, nanosec = split_ns(self._node.get_clock().now().nanoseconds)
+        self._pub.publish(encode_report(sec, nanosec, self.level, self.name, self.message,
+                                        self.hardware_id,
+                                        [(k, _fmt(v)) for k, v in values.items()]))
+
+
+def encode_report(sec: int, nanosec: int, level: int, name: str, message: str,
+                  hardware_id: str, values: list[tuple[str, str]]) -> bytes:
+    """A DiagnosticArray of one DiagnosticStatus (no frame_id) as CDR bytes (XCDR1, little
+    endian), for ``publish(bytes)``. Built as rclpy message objects, a report of ~25 values
+    cost 0.3-0.7 ms in a 1 kHz process (every KeyValue a checked Python object): long
+    enough to make the next sensor tick late. A test checks it against rclpy's."""
+    out = bytearray(CDR_LE)
+
+    def align(n):
+        out.extend(b'\x00' * (-(len(out) - 4) % n))
+
+    def string(text):
+        data = text.encode('utf-8')
+        align(4)
+        out.extend(_U32.pack(len(data) + 1))
+        out.extend(data)
+        out.append(0)
+
+    out.extend(_STAMP.pack(sec, nanosec))
+    string('')                 # header.frame_id
+    align(4)
+    out.extend(_U32.pack(1))   # one status
+    out.append(level)          # octet
+    string(name)
+    string(message)
+    string(hardware_id)
+    align(4)
+    out.extend(_U32.pack(len(values)))
+    for key, value in values:
+        string(key)
+        string(value)
+    return bytes(out)
 
 
 def _fmt(value) -> str:

@@ -61,14 +61,23 @@ class CyclePacer:
 
 class TimerSchedule:
     """The pacers of one process's main loop: when to wake, and what to run then (every
-    pacer due, the fastest first: a driver's sensor cycle is the loop's clock).
+    pacer due, the fastest first). The fastest is the cycle (a driver's sensor tick, the
+    loop's clock); each slower one is moved, once, to half a cycle after a tick: it then
+    runs in the idle time after the cycle's work, never just before a tick, where it would
+    make that tick late (measured: the late ticks lined up on a 100 Hz timer's phase).
 
-    Tried and left out: running the slower pacers (100 Hz publishing, watchdogs, reports)
-    in the cycle's idle time instead of at their own deadlines, to save their wake-ups. It
-    costs a second executor spin per cycle, and it measured no better (docs/performance.md)."""
+    Tried and left out: running the slower pacers in the cycle's idle time by draining the
+    executor after each tick (a second spin per cycle), measured no better
+    (docs/performance.md)."""
 
     def __init__(self, pacers: list[CyclePacer]):
         self.pacers = sorted(pacers, key=lambda pacer: pacer.period_s)
+        if self.pacers:
+            cycle = self.pacers[0]
+            half = cycle.period_s / 2
+            for pacer in self.pacers[1:]:
+                phase = (pacer.next_due - cycle.next_due) % cycle.period_s
+                pacer.next_due += (half - phase) % cycle.period_s  # later by < one cycle
 
     def next_wake(self) -> float:
         """When the loop must wake next [s, monotonic]; inf with nothing to pace."""

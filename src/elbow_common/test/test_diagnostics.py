@@ -55,3 +55,27 @@ def test_reports_due_together_in_one_process_go_out_in_different_cycles():
         t[0] += Diagnostics.LOOP_IDLE_S  # no cycle any more: the timer reports itself
         pair[0].on_period()
         assert sent[-1] == (0, t[0])
+
+
+@pytest.mark.parametrize('values', [[], [('latency_median_ms', '0.25'), ('ünï', ''), ('k' * 3, 'v' * 5)],
+                                    [(f'key_{i}', str(i) * (i % 7)) for i in range(40)]])
+@pytest.mark.parametrize('name, message', [('fk_node', 'receiving valid piston lengths'),
+                                           ('', ''), ('a/b', 'émission ok')])
+def test_a_report_encoded_raw_is_the_message_rclpy_would_send(values, name, message):
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from elbow_common.diagnostics import encode_report
+
+    data = encode_report(1_800_000_000, 5, WARN, name, message, 'elbow', values)
+    back = deserialize_message(data, DiagnosticArray)
+    assert (back.header.stamp.sec, back.header.stamp.nanosec, back.header.frame_id) == (1_800_000_000, 5, '')
+    (status,) = back.status
+    assert level_of(status.level) == WARN
+    assert (status.name, status.message, status.hardware_id) == (name, message, 'elbow')
+    assert [(kv.key, kv.value) for kv in status.values] == values
+    want = DiagnosticArray(status=[DiagnosticStatus(
+        level=bytes([WARN]), name=name, message=message, hardware_id='elbow',
+        values=[KeyValue(key=k, value=v) for k, v in values])])
+    want.header.stamp.sec, want.header.stamp.nanosec = 1_800_000_000, 5
+    assert len(serialize_message(want)) == len(data)  # the same layout, padding included
