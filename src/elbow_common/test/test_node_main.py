@@ -107,20 +107,22 @@ def test_the_main_loop_runs_the_nodes_timers_itself_unless_told_not_to(pacing, r
     args = ['--ros-args', '-p', f'timer_pacing:={pacing}'] if pacing else []
     proc = subprocess.Popen([sys.executable, str(PROBE), *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-    try:
+    seen = {}
+    try:  # read both lines through the same buffered pipe (communicate() would skip its buffer)
         for line in proc.stdout:
-            if 'probe tick 3' in line:
+            key, _, value = line.strip().rpartition(' ')
+            seen[key] = value
+            if key == 'probe frozen objects':
                 break
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert line.strip() == f'probe tick 3: rclpy timers {rclpy_timers}', err
+    assert seen.get('probe tick 3: rclpy timers') == str(rclpy_timers), (seen, err)
     assert proc.returncode == 0, err
     # the start-up heap is frozen: a full collection no longer stalls the loop for 40 ms
-    frozen = int(out.split('probe frozen objects ')[1].split()[0])
-    assert frozen > 10_000, out
+    assert int(seen['probe frozen objects']) > 10_000, seen
 
 
 def test_a_node_on_sim_time_keeps_rclpy_timers_and_a_taken_timer_follows_its_period():
