@@ -5,9 +5,9 @@ executor spins, tests drive them with their own clock.
 Why the main loop keeps the nodes' timers and not rclpy: under
 rclpy.experimental.EventsExecutor a timer is watched by a thread of its own, which wakes at
 the deadline, hands the callback to the executor thread and wakes again once it has run
-(about three thread wake-ups per expiry, measured: docs/performance.md), and preempts the
-executor thread when that is busy. The main loop instead waits in the executor itself until
-the next deadline and runs the callback on the executor thread: one wake-up per expiry.
+(the thread of a 1 kHz timer woke 2,850 times a second, measured: docs/performance.md).
+The main loop instead waits in the executor itself until the next deadline and runs the
+callback on the executor thread: one wake-up per expiry.
 ros2_control's controller manager keeps its read/update/write loop on a clock of its own
 for the same reason.
 """
