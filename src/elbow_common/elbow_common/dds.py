@@ -52,15 +52,16 @@ def publishers_on(node: Node, topic: str) -> list[Publisher]:
     return out
 
 
-class _WithSource:
-    """A subscription callback that is handed (message, publisher GID) for every sample.
+class WithInfo:
+    """A subscription callback that is handed (message, message info) under every executor.
 
     rclpy gives a callback that takes two arguments the message info (its public API).
     rclpy.experimental.EventsExecutor, in the releases we run (Kilted 9.1.2, Jazzy 7.1.6),
     hands such a callback the (message, info) tuple as ONE argument, where the other
-    executors pass two. ``__signature__`` tells rclpy we take two; ``__call__`` accepts
-    either form, so the same node runs under both executors (tests/elbow_common: both
-    are exercised).
+    executors pass two (a plain two-argument callback fails there, in C++:
+    ``SystemError: null argument to internal routine``). ``__signature__`` tells rclpy we
+    take two; ``__call__`` accepts either form, so the same subscription works under both
+    executors (tests/elbow_common: both are exercised).
     """
 
     __signature__ = inspect.Signature([
@@ -69,6 +70,15 @@ class _WithSource:
 
     def __init__(self, callback):
         self._callback = callback
+
+    def __call__(self, *args):
+        message, info = args if len(args) == 2 else args[0]
+        self._callback(message, info)
+
+
+class _WithSource(WithInfo):
+    """A subscription callback that is handed (message, publisher GID, writer sequence
+    number) for every sample; the 1 kHz path, so it unpacks the info itself."""
 
     def __call__(self, *args):
         message, info = args if len(args) == 2 else args[0]

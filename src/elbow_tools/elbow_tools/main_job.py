@@ -117,7 +117,10 @@ def run(args) -> dict:
     run_time = args.run_time or (profile.duration + 2.0 if math.isfinite(profile.duration) else 10.0)
 
     # An observer of its own (own context): the job may run inside a process that uses rclpy.
-    obs = Observer('elbow_job')
+    # On the EventsExecutor: the recorder takes ~500 messages a second, and under
+    # SingleThreadedExecutor that was 12-17 % of a core beside the loop it measures (1-2 %
+    # now; docs/performance.md, "The main job's recorder").
+    obs = Observer('elbow_job', executor='events')
     mcap_path = out / 'run.mcap'
     recorded = {**RECORDED, **(STREAMS if args.record_all else {})}
     try:  # before anything starts: an unwritable directory stops the job here

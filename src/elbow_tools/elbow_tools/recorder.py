@@ -37,6 +37,7 @@ The helpers here (type import, QoS adaptation) are shared with ``elbow topic``.
 from __future__ import annotations
 
 import errno
+import functools
 import importlib
 import os
 import re
@@ -394,6 +395,8 @@ class McapRecorder:
         type_name = types[0]
         msg_class = import_message_type(type_name)
         from mcap.records import Channel, Schema
+
+        from elbow_common.dds import WithInfo
         with self._lock:
             if self._closed or self.error is not None:
                 return
@@ -425,7 +428,7 @@ class McapRecorder:
             self.message_counts.setdefault(topic, 0)
             self.kept_counts.setdefault(topic, 0)
         self._subscriptions[topic] = self.node.create_subscription(
-            msg_class, topic, lambda data, info, t=topic: self._on_message(t, data, info),
+            msg_class, topic, WithInfo(functools.partial(self._on_message, topic)),
             adapted_qos(infos, self._depth), raw=True)
 
     def _on_message(self, topic: str, data: bytes, info):

@@ -21,10 +21,13 @@ def reliable(depth=100):
     return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def test_mcap_recorder_round_trip(tmp_path):
+@pytest.mark.parametrize('executor', ['single_threaded', 'events'])
+def test_mcap_recorder_round_trip(tmp_path, executor):
+    """Under either executor (elbow job's recorder runs on the EventsExecutor, which hands
+    a message-info callback its arguments in another form)."""
     from elbow_msgs.msg import ControllerState, PistonLengths
     path = tmp_path / 'round_trip.mcap'
-    with InProcess() as ros:
+    with InProcess(executor=executor) as ros:
         pub_node, rec_node = ros.probe('recorder_test_pub'), ros.probe('recorder_test_rec')
         pub = pub_node.create_publisher(PistonLengths, 'rec_test_lengths', reliable())
         pub_state = pub_node.create_publisher(ControllerState, 'rec_test_state', reliable())
