@@ -160,7 +160,8 @@ class LoopWatch:
 
     def wait_for(self, predicate, timeout: float, what: str, graph=None):
         self.obs.wait_until(predicate, timeout, what, abort=lambda: (
-            f'node(s) exited early: {graph.early_exits}' if graph is not None and graph.early_exits else None))
+            f'node(s) exited early: {graph.describe_early_exits()}'
+            if graph is not None and graph.early_exits else None))
 
     def publishers(self, topic: str) -> int:
         return self.node.count_publishers(topic)
@@ -279,7 +280,7 @@ def run_graph_config(obs: LoopWatch, deployment: str, executor: str, reliability
         deadline = t0 + args.duration
         while time.time() < deadline:
             if graph.early_exits:
-                raise RuntimeError(f'node(s) exited early: {graph.early_exits}')
+                raise RuntimeError(f'node(s) exited early: {graph.describe_early_exits()}')
             time.sleep(min(0.1, max(0.0, deadline - time.time())))
         t1 = time.time()
         cpu1 = {name: proc_cpu_seconds(pid) for name, pid in pids.items()}

@@ -190,6 +190,14 @@ class ManagedProcess:
         finally:
             pipe.close()
 
+    def last_line(self, timeout: float = 1.0) -> str | None:
+        """The last non-blank line of output, once the output threads have read all there
+        is (at most ``timeout`` s after the process ended); None if it printed nothing."""
+        for thread in self._threads[:2]:
+            thread.join(timeout)
+        with self._cond:
+            return next((line for line in reversed(self.lines) if line.strip()), None)
+
     def _watch(self, popen: subprocess.Popen):
         if self.group:
             # wait without reaping: the zombie leader keeps the group id ours (see module doc)
@@ -386,6 +394,17 @@ class LaunchedGraph:
         """The first line of ``name`` (from index ``since``) matching ``pattern``; TimeoutError
         if none within ``timeout`` s or if the process ended without one."""
         return self._get(name).wait_for_line(pattern, timeout, since)
+
+    def describe_early_exits(self) -> str:
+        """Each child that exited without being asked to, with its exit status and its last
+        line of output, where a node that refused to start says why (for error messages of
+        callers that do not echo the children's output)."""
+        parts = []
+        for name, code in list(self.early_exits.items()):
+            last = self._get(name).last_line()
+            parts.append(f'{name} ({describe_returncode(code)}'
+                         + (f'; last line: {last.strip()}' if last else '') + ')')
+        return ', '.join(parts)
 
     def running(self) -> list[str]:
         return [n for n, p in self._procs.items() if p.running()]

@@ -29,7 +29,7 @@ import numpy as np
 from elbow_bringup import graph as graph_mod
 from elbow_eval import metrics
 from elbow_common.parameter_files import parse_parameter_value
-from elbow_tools.launcher import LaunchedGraph, describe_returncode
+from elbow_tools.launcher import LaunchedGraph
 from elbow_msgs.msg import ControllerState, Topics
 
 PLANT_TRUTH = '/plant_sim_node/true_angles'
@@ -137,8 +137,7 @@ def run(args) -> dict:
         if recorder is not None and recorder.error:
             raise RuntimeError(f'recording failed: {recorder.error}')
         if graph.early_exits:
-            raise RuntimeError('node(s) exited early: ' + ', '.join(
-                f'{n} ({describe_returncode(c)})' for n, c in graph.early_exits.items()))
+            raise RuntimeError(f'node(s) exited early: {graph.describe_early_exits()}')
 
     try:
         # reference_node holds the profile's t = 0 value until ~/start (start: on_request)

@@ -162,6 +162,9 @@ def test_an_early_exit_is_reported_and_a_missing_executable_named(fake_prefix, m
         g.start_process('quitter', fake_node_cmd('quitter', exit_after=0.05, exit_code=3))
         assert g.wait_exit('quitter', 60) == 3
         assert g.changed.wait(60) and g.early_exits == {'quitter': 3}
+        # what a caller that does not echo the output (elbow bench) tells the user: the
+        # status and the last line the child printed (where a refused start says why)
+        assert g.describe_early_exits() == 'quitter (exit code 3; last line: quitter: exiting with 3)'
         with pytest.raises(TimeoutError, match='ended'):
             g.wait_for_log('quitter', 'never printed', timeout=60)
     assert describe_returncode(3) == 'exit code 3' and describe_returncode(-9) == 'killed by SIGKILL'
