@@ -21,6 +21,7 @@ import sys
 import time
 from typing import Callable, Sequence
 
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -138,6 +139,24 @@ class ElbowNode(Node):
         super().__init__(name, **node_options)
         self.params = declare_parameters(self, params + (process_params() if standalone else []))
         self.clock = NodeClock(self)
+        # called before rclpy's TimeSource sees the change (rclpy calls the latest first)
+        self.add_on_set_parameters_callback(self._check_clock_change)
+
+    def _check_clock_change(self, parameters) -> SetParametersResult:
+        """Refuse switching ``use_sim_time`` at run time while the main loop paces this
+        node's timers on the monotonic clock: its stamps would follow /clock and its ticks
+        would not (a simulated second would no longer be a tick's second)."""
+        for param in parameters:
+            if param.name != 'use_sim_time' or param.value == self.get_clock().ros_time_is_active:
+                continue
+            if any(timer.paced_by_main_loop for timer in self.node_timers):
+                return self.params.refuse(
+                    'use_sim_time', self.get_clock().ros_time_is_active, param.value,
+                    'this node\'s timers are paced by the process\'s main loop on the monotonic '
+                    'clock (timer_pacing main_loop), which cannot follow /clock: start the node '
+                    'with use_sim_time:=true (its timers then stay rclpy\'s) or with '
+                    'timer_pacing:=ros_timer')
+        return SetParametersResult(successful=True)
 
     def create_timer(self, timer_period_sec, callback, *args, **kwargs) -> 'NodeTimer':
         """A periodic callback: an rclpy timer (any executor runs it) that the process's main
@@ -162,6 +181,11 @@ class NodeTimer:
         self._pacer: CyclePacer | None = None
         # a timer on a clock of its own (or with other options) stays rclpy's
         self.can_take_over = not args and not kwargs
+
+    @property
+    def paced_by_main_loop(self) -> bool:
+        """True once ``take_over`` gave the callback to the main loop's monotonic clock."""
+        return self._pacer is not None
 
     @property
     def timer_period_ns(self) -> int:

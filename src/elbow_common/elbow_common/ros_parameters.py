@@ -109,14 +109,19 @@ class DeclaredParameters(dict):
                 continue
             problem = p.change_problem(self[p.name], param.value)
             if problem:
-                # a refused attempt is news too (someone tried to loosen a safety limit?)
-                self.refused += 1
-                caller = parameter_caller(self._node)
-                self.last_refused = (f'{param.name}: {self[p.name]!r} -> {param.value!r} refused: '
-                                     f'{problem}' + (f' (by {caller})' if caller else ''))
-                self._node.get_logger().warning(f'parameter change {self.last_refused}')
-                return SetParametersResult(successful=False, reason=problem)
+                return self.refuse(param.name, self[p.name], param.value, problem)
         return SetParametersResult(successful=True)
+
+    def refuse(self, name: str, old, new, problem: str) -> SetParametersResult:
+        """Count, log and return the refusal of a run-time change of ``name`` (one of the
+        node's or rclpy's own): a refused attempt is news too (someone tried to loosen a
+        safety limit?)."""
+        self.refused += 1
+        caller = parameter_caller(self._node)
+        self.last_refused = (f'{name}: {old!r} -> {new!r} refused: {problem}'
+                             + (f' (by {caller})' if caller else ''))
+        self._node.get_logger().warning(f'parameter change {self.last_refused}')
+        return SetParametersResult(successful=False, reason=problem)
 
     def _applied(self, parameters: list[Parameter]) -> None:
         for param in parameters:

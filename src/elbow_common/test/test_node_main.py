@@ -144,3 +144,35 @@ def test_a_node_on_sim_time_keeps_rclpy_timers_and_a_taken_timer_follows_its_per
         assert pacer.period_s == pytest.approx(0.02) and timer.timer_period_ns == 20_000_000
         for node in (sim, wall):
             node.destroy_node()
+
+
+def test_use_sim_time_cannot_be_switched_on_under_a_timer_the_main_loop_paces():
+    """The main loop paces on the monotonic clock: switched to /clock at run time, the stamps
+    would follow it and the ticks would not. Refused, with the way that works; a node whose
+    timers are still rclpy's follows the switch."""
+    from elbow_common.node_main import ElbowNode, take_over_timers
+    from elbow_common.testing import InProcess
+    from rclpy.parameter import Parameter
+
+    with InProcess() as ros:
+        paced = ElbowNode('paced', [], standalone=False, context=ros.context)
+        paced.create_timer(0.01, lambda: None)
+        take_over_timers([paced], 'main_loop')
+        (result,) = paced.set_parameters([Parameter('use_sim_time', value=True)])
+        assert not result.successful and 'use_sim_time:=true' in result.reason, result
+        assert 'timer_pacing:=ros_timer' in result.reason
+        assert paced.get_clock().ros_time_is_active is False  # rclpy's TimeSource never saw it
+        assert paced.get_parameter('use_sim_time').value is False
+        assert paced.params.refused == 1
+        assert paced.params.last_refused.startswith('use_sim_time: False -> True refused: ')
+        # setting it to what it already is changes nothing, so it is not refused
+        (result,) = paced.set_parameters([Parameter('use_sim_time', value=False)])
+        assert result.successful and paced.params.refused == 1
+
+        rclpy_timed = ElbowNode('rclpy_timed', [], standalone=False, context=ros.context)
+        rclpy_timed.create_timer(0.01, lambda: None)
+        assert take_over_timers([rclpy_timed], 'ros_timer') == []
+        (result,) = rclpy_timed.set_parameters([Parameter('use_sim_time', value=True)])
+        assert result.successful and rclpy_timed.get_clock().ros_time_is_active is True
+        for node in (paced, rclpy_timed):
+            node.destroy_node()
