@@ -14,6 +14,7 @@ while the context is still up, so it can still command the valves shut before it
 
 from __future__ import annotations
 
+import contextlib
 import faulthandler
 import gc
 import signal
@@ -265,14 +266,24 @@ def take_over_timers(nodes, pacing: str) -> list[CyclePacer]:
             for timer in node.node_timers if timer.can_take_over]
 
 
-def _arm_shutdown_watchdog() -> bool:
-    """Arm the teardown bound (SHUTDOWN_WATCHDOG_S) on the process's real stderr; False where
-    there is no file descriptor to write the stacks to (a test capturing stderr)."""
+@contextlib.contextmanager
+def teardown_bound(seconds: float):
+    """Bound a teardown: a process still inside the block ``seconds`` later prints every
+    thread's stack on its real stderr and exits 1. faulthandler's watchdog is a C thread, so
+    it fires even when the stuck call holds the GIL, where neither a Python timer nor Ctrl-C
+    can run (a DDS participant's teardown can deadlock so: docs/safety.md). One per process:
+    it replaces any faulthandler timer armed before and cancels it at the end. Yields
+    whether it is armed: not where stderr has no file descriptor (a test capturing it)."""
     try:
-        faulthandler.dump_traceback_later(SHUTDOWN_WATCHDOG_S, exit=True, file=sys.__stderr__)
+        faulthandler.dump_traceback_later(seconds, exit=True, file=sys.__stderr__)
+        armed = True
     except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation is an OSError
-        return False
-    return True
+        armed = False
+    try:
+        yield armed
+    finally:
+        if armed:
+            faulthandler.cancel_dump_traceback_later()
 
 
 def _run(factories, argv, composed: bool) -> int:
@@ -340,8 +351,7 @@ def _run(factories, argv, composed: bool) -> int:
                 break
         return 0
     finally:
-        watchdog = _arm_shutdown_watchdog()
-        try:
+        with teardown_bound(SHUTDOWN_WATCHDOG_S):
             if scheduling is not None:
                 scheduling.release()
             for node in reversed(nodes):  # last words (valves closed) while all can publish
@@ -352,6 +362,3 @@ def _run(factories, argv, composed: bool) -> int:
             for node in reversed(nodes):
                 node.destroy_node()
             rclpy.try_shutdown(context=context)
-        finally:
-            if watchdog:
-                faulthandler.cancel_dump_traceback_later()

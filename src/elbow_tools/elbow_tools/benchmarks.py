@@ -715,8 +715,11 @@ def main(argv=None) -> int:
                 except (RuntimeError, TimeoutError, OSError, ValueError) as exc:
                     log(f'  {key}: FAILED: {exc}')
                     failures.append(f'{key}: {exc}')
-    finally:
+    except BaseException:
         obs.close()
+        raise
+    # the figures are out before the observer closes: its teardown can deadlock in Fast DDS
+    # and then ends the process (Observer.CLOSE_BOUND_S)
     report['graph'] = {k: aggregate(v) for k, v in graph_runs.items()}
     report['graph_runs'] = graph_runs
     report['pingpong'] = {k: aggregate(v) for k, v in pp_runs.items()}
@@ -739,6 +742,8 @@ def main(argv=None) -> int:
         print(args.json)
     for failure in failures:
         print(f'FAILED {failure}', file=sys.stderr)
+    sys.stdout.flush()
+    obs.close()
     return 1 if failures else 0
 
 

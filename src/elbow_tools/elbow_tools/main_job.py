@@ -98,6 +98,7 @@ def run(args) -> dict:
     it could not even start."""
     from elbow_tools.observer import Observer
     from elbow_tools.recorder import McapRecorder
+    from elbow_common.node_main import teardown_bound
     from elbow_common.params import overlay
     from elbow_control import references
     from elbow_control.reference_node import parse_start_message
@@ -163,9 +164,18 @@ def run(args) -> dict:
         failure = _reason(exc)
     finally:
         codes = graph.stop()
-        if recorder is not None:
-            recorder.close()
+        if recorder is not None:  # destroys its subscriptions: bounded as the observer's close
+            with teardown_bound(Observer.CLOSE_BOUND_S):
+                recorder.close()
+    try:
+        return _summary(args, out, run_time, t_start, codes, failure, recorder, mcap_path)
+    finally:  # last, once the summary is on disk: its teardown can end the process (CLOSE_BOUND_S)
         obs.close()
+
+
+def _summary(args, out: Path, run_time: float, t_start: float, codes: dict, failure, recorder,
+             mcap_path: Path) -> dict:
+    """The job's summary, written to ``out``/summary.json as far as the disk takes it."""
     if failure and recorder is not None and recorder.error:
         failure = (f'recording failed: {recorder.error}; the graph was stopped, {mcap_path} keeps '
                    f'{sum(recorder.kept_counts.values())} messages')

@@ -237,14 +237,22 @@ class Observer:
         return list(self._call(SetParameters, f'{node}/set_parameters', request, timeout).results)
 
     # ---------------------------------------------------------------- end
+    #: the longest close() may take [s] before the process prints every thread's stack and
+    #: exits 1 (``node_main.teardown_bound``): Fast DDS 3.2 can deadlock a participant when a
+    #: remote endpoint goes away (eProsima/Fast-DDS#6502, docs/safety.md), and its teardown
+    #: then waits forever holding the GIL: no Ctrl-C, no Python timer ends it
+    CLOSE_BOUND_S = 20.0
+
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        for node in list(self._extra):
-            self.drop(node)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
+        from elbow_common.node_main import teardown_bound
+        with teardown_bound(self.CLOSE_BOUND_S):
+            self._stop.set()
+            self._thread.join(timeout=2.0)
+            for node in list(self._extra):
+                self.drop(node)
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+            self._rclpy.try_shutdown(context=self.context)
 
     def __enter__(self) -> 'Observer':
         return self
