@@ -12,10 +12,14 @@ class LatencyWindow:
 
     def __init__(self, size: int = 5000):
         self._buf = np.zeros(size)
+        # the same buffer, written through the buffer protocol: ``add`` runs once per 1 kHz
+        # sample, where numpy's indexing code would run from cold caches (docs/performance.md)
+        self._slots = memoryview(self._buf)
+        self._size = size
         self._n = 0
 
     def add(self, value_s: float) -> None:
-        self._buf[self._n % len(self._buf)] = value_s
+        self._slots[self._n % self._size] = value_s
         self._n += 1
 
     def summary(self) -> dict:

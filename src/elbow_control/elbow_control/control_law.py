@@ -9,17 +9,17 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numpy as np
-
 from elbow_control.pid import Pid, PidGains, PidOutput, PidState
 from elbow_fk import kinematics
 
 
 class ControlOutput(NamedTuple):
+    """One cycle of the law, in plain floats: it runs at 1 kHz, where three numpy arrays a
+    cycle would cost more from cold caches than the two PIDs (docs/performance.md)."""
     duty: tuple[float, float]  # valve duty cycles, [-1, 1]
-    reference_length: np.ndarray  # l_i* [m]
-    measured_length: np.ndarray  # l_i [m]
-    error: np.ndarray  # errorl_i = l_i - l_i* (Eq. 5) [m]
+    reference_length: tuple[float, float]  # l_i* [m]
+    measured_length: tuple[float, float]  # l_i [m]
+    error: tuple[float, float]  # errorl_i = l_i - l_i* (Eq. 5) [m]
     pid: tuple[PidOutput, PidOutput]
 
 
@@ -34,6 +34,7 @@ class ElbowController:
 
     def __init__(self, geometry: kinematics.Geometry, gains: PidGains):
         self.geometry = geometry
+        self.kinematics = kinematics.ScalarKinematics(geometry)
         self.pids = (Pid(gains), Pid(gains))
 
     def reset(self):
@@ -54,14 +55,13 @@ class ElbowController:
         if not all(math.isfinite(v) for v in values) or not dt > 0.0:
             raise ValueError(f'ElbowController.update: reference {tuple(reference)!r}, measured '
                              f'{tuple(measured)!r} [rad] must be finite and dt {dt!r} > 0 s')
-        geom = self.geometry
-        r1, r2 = kinematics.inverse_kinematics_single(geom, float(reference[0]), float(reference[1]))
-        m1, m2 = kinematics.inverse_kinematics_single(geom, float(measured[0]), float(measured[1]))
+        lengths = self.kinematics.lengths
+        r1, r2 = lengths(float(reference[0]), float(reference[1]))
+        m1, m2 = lengths(float(measured[0]), float(measured[1]))
         e1, e2 = m1 - r1, m2 - r2
         outs = (self.pids[0].update(-e1, dt, measurement=m1),
                 self.pids[1].update(-e2, dt, measurement=m2))
-        return ControlOutput((float(outs[0].u), float(outs[1].u)), np.array((r1, r2)),
-                             np.array((m1, m2)), np.array((e1, e2)), outs)
+        return ControlOutput((float(outs[0].u), float(outs[1].u)), (r1, r2), (m1, m2), (e1, e2), outs)
 
 
 class ReferenceExtrapolator:

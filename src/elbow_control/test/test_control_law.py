@@ -40,6 +40,10 @@ def test_error_is_eq5_and_a_short_piston_is_extended():
     np.testing.assert_allclose(out.reference_length, l_ref)
     np.testing.assert_allclose(out.measured_length, l_meas)
     np.testing.assert_allclose(out.error, l_meas - l_ref)  # errorl_i = l_i - l_i*
+    # the lengths the law works on are the numpy IK's (Eq. 1-3), in plain floats
+    np.testing.assert_allclose(out.reference_length, kin.inverse_kinematics(GEOM, *reference),
+                               rtol=0, atol=1e-15)
+    assert all(type(v) is float for v in (*out.reference_length, *out.measured_length, *out.error))
     for k in range(2):  # duty = kp (l* - l): positive where the piston is too short
         assert out.duty[k] == pytest.approx(100.0 * (l_ref[k] - l_meas[k]))
         assert np.sign(out.duty[k]) == np.sign(-out.error[k])

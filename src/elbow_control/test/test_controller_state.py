@@ -14,9 +14,8 @@ from elbow_control.supervisor import Cycle
 
 RUNNING = Cycle(mode=ControllerState.MODE_RUNNING, duty=(0.25, -1.0), sec=1_800_000_000,
                 nanosec=123_456_789, measured=(0.1, 0.7), reference=(0.2, 0.8),
-                law=ControlOutput(duty=(0.25, -1.0), reference_length=np.array([0.061, 0.062]),
-                                  measured_length=np.array([0.0605, 0.0631]),
-                                  error=np.array([-0.0005, 0.0011]),
+                law=ControlOutput(duty=(0.25, -1.0), reference_length=(0.061, 0.062),
+                                  measured_length=(0.0605, 0.0631), error=(-0.0005, 0.0011),
                                   pid=(PidOutput(0.25, 0.2, 0.04, 0.01, False),
                                        PidOutput(-1.0, -1.3, -0.1, 1e-300, True))))
 HELD = Cycle(mode=ControllerState.MODE_TIMEOUT, duty=(0.0, 0.0), sec=7, nanosec=0,

@@ -111,6 +111,11 @@ class OnnxForwardKinematics:
         self._binding = self._session.io_binding()
         self._binding.bind_ortvalue_input(INPUT_NAME, ort.OrtValue.ortvalue_from_numpy(self._in1))
         self._binding.bind_ortvalue_output(OUTPUT_NAME, ort.OrtValue.ortvalue_from_numpy(self._out1))
+        # The same two buffers as flat doubles: fk_node's 1 kHz call writes and reads them
+        # through the buffer protocol, not numpy's indexing (docs/performance.md: after the
+        # 1 ms idle between samples numpy's code runs from cold caches, ~15 us a call).
+        self._in_pair = memoryview(self._in1).cast('B').cast('d')
+        self._out_pair = memoryview(self._out1).cast('B').cast('d')
         self._run_bound = self._session.run_with_iobinding
         self._run = self._session.run
         self._out_names = [OUTPUT_NAME]
@@ -146,11 +151,11 @@ class OnnxForwardKinematics:
     def pose(self, l1: float, l2: float) -> tuple[float, float]:
         """(theta, phi) [rad] for one pose in plain floats: the bound-buffer path without
         the array wrapping of ``__call__`` (fk_node's 1 kHz call)."""
-        self._in1[0, 0] = l1
-        self._in1[0, 1] = l2
+        in_pair, out_pair = self._in_pair, self._out_pair
+        in_pair[0] = l1
+        in_pair[1] = l2
         self._run_bound(self._binding)
-        theta, phi = self._out1[0].tolist()
-        return theta, phi
+        return out_pair[0], out_pair[1]
 
     def in_range(self, lengths, margin: float = 0.0) -> np.ndarray:
         """True where ``lengths`` lie within the training data's elongation range (+ margin m)."""

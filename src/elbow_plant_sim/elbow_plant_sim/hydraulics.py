@@ -678,10 +678,16 @@ class HydraulicPlant:
 
     # -- sensors ----------------------------------------------------------------------
     def measure(self, rng: np.random.Generator) -> np.ndarray:
+        """Position-sensor readings (l1, l2) [m] as an array: ``read_sensors``."""
+        return np.array(self.read_sensors(rng))
+
+    def read_sensors(self, rng: np.random.Generator) -> tuple[float, float]:
         """Position-sensor readings (l1, l2) [m]: true lengths + Gaussian noise, quantised.
 
         The noise is ``rng``'s standard normals in their order, drawn 512 pairs at a time (the
-        same numbers as two per call, without numpy's per-call cost at 1 kHz)."""
+        same numbers as two per call, without numpy's per-call cost at 1 kHz). Plain floats:
+        the simulator's 1 kHz call (an array and its two scalars cost ~12 us a sample from
+        the cold caches of the 1 ms idle between them, docs/performance.md)."""
         p = self.params
         l1, l2 = self._l1, self._l2
         std, quantum = p.sensor_noise_std_m, p.sensor_resolution_m
@@ -694,7 +700,7 @@ class HydraulicPlant:
             l1, l2 = l1 + std * z1, l2 + std * z2
         if quantum > 0.0:  # round half to even, as numpy does
             l1, l2 = round(l1 / quantum) * quantum, round(l2 / quantum) * quantum
-        return np.array((l1, l2))
+        return l1, l2
 
     # -- state ------------------------------------------------------------------------
     @property

@@ -56,8 +56,7 @@ class SimulatedArm:
 
     def read(self, period_s: float) -> tuple[float, float]:
         self.plant.step(self.duty, period_s)
-        l1, l2 = self.plant.measure(self.rng)
-        return float(l1), float(l2)
+        return self.plant.read_sensors(self.rng)
 
     def close(self) -> None:
         self.duty = (0.0, 0.0)

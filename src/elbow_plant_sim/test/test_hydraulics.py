@@ -429,6 +429,25 @@ def test_measurements_are_deterministic_noisy_and_quantised(params, geom):
     assert np.array_equal(exact.measure(rng), exact.lengths)
 
 
+def test_read_sensors_is_measure_in_plain_floats(params, geom):
+    """The simulator's 1 kHz reading: the same numbers from the same generator as
+    ``measure``, as two Python floats (no numpy scalar reaches the wire encoder)."""
+    readings = []
+    for read in (lambda plant, rng: plant.measure(rng).tolist(), HydraulicPlant.read_sensors):
+        plant, rng = HydraulicPlant(params, geom), np.random.default_rng(3)
+        plant.reset(MID)
+        out = []
+        for i in range(600):  # past a noise block
+            plant.step((math.sin(i / 30), 0.5), DT)
+            out.append(tuple(read(plant, rng)))
+        readings.append(out)
+    assert readings[0] == readings[1]
+    assert all(type(v) is float for pair in readings[1] for v in pair)
+    exact = HydraulicPlant(params.replace(sensor_noise_std_m=0.0, sensor_resolution_m=0.0), geom)
+    l1, l2 = exact.read_sensors(np.random.default_rng(0))
+    assert (l1, l2) == tuple(exact.lengths.tolist()) and type(l1) is float
+
+
 def test_set_payload_keeps_the_state_and_changes_the_load(params, geom):
     plant = HydraulicPlant(params, geom)
     plant.reset((0.0, math.radians(60.0)))
