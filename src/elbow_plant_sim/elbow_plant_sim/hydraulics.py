@@ -89,7 +89,7 @@ from typing import Any
 
 import numpy as np
 
-from elbow_fk.kinematics import Geometry, ScalarKinematics, inverse_kinematics, jacobian, newton_step
+from elbow_fk.kinematics import Geometry, ScalarKinematics, inverse_kinematics, jacobian
 from elbow_common.parameter_files import load_ros_parameters
 from elbow_common.params import ConfigError, Param, overlay
 from elbow_common.params import defaults as params_defaults
@@ -750,23 +750,40 @@ class HydraulicPlant:
 
     @property
     def pose(self) -> np.ndarray:
-        """(theta, phi) [rad]: the exact forward kinematics of the current lengths.
+        """(theta, phi) [rad]: the exact forward kinematics of the current lengths
+        (``exact_pose`` as an array)."""
+        return np.array(self.exact_pose())
 
-        The tracked pose refined by Newton steps on the exact IK (``newton_step``) until
-        the step is below 1e-14 rad (one to three steps); no workspace check, as the hinge
-        stops already bound it. Cached until the rods move.
+    def exact_pose(self) -> tuple[float, float]:
+        """(theta, phi) [rad] in plain floats: the exact forward kinematics of the current
+        lengths, the pose a sensor reading is taken at (the simulator's true pose).
+
+        The tracked pose refined by Newton steps on the exact IK (``ScalarKinematics``: the
+        same arithmetic as ``newton_step``) until the step is below 1e-14 rad (one to three
+        steps); NaN if the Jacobian is singular. No workspace check, as the hinge stops
+        already bound it. Cached until the rods move. Plain floats because the simulator
+        publishes it at 100 Hz beside the 1 kHz loop: through numpy it cost 94 us a call
+        after the loop's 1 ms idle, in floats 21 us (docs/performance.md).
         """
         if self._pose_cache is None:
-            lengths = (self._l1, self._l2)
-            angles = np.array((self._q_t, self._q_p))
-            for _ in range(8):
-                new = newton_step(self.geometry, lengths, angles)
-                done = np.all(np.abs(new - angles) < 1e-14)
-                angles = new
-                if done:
-                    break
-            self._pose_cache = angles
-        return self._pose_cache.copy()
+            l1, l2 = self._l1, self._l2
+            theta, phi = self._q_t, self._q_p
+            kin = self._kinematics
+            try:
+                for _ in range(8):
+                    f1, f2, a, b, c, d = kin.lengths_and_jacobian(theta, phi)
+                    r1, r2 = f1 - l1, f2 - l2
+                    det = a * d - b * c
+                    new_theta = theta - (d * r1 - b * r2) / det
+                    new_phi = phi - (a * r2 - c * r1) / det
+                    done = abs(new_theta - theta) < 1e-14 and abs(new_phi - phi) < 1e-14
+                    theta, phi = new_theta, new_phi
+                    if done:
+                        break
+            except (ZeroDivisionError, ValueError, OverflowError):  # singular, or not finite
+                theta = phi = math.nan
+            self._pose_cache = (theta, phi)
+        return self._pose_cache
 
     @property
     def pressures(self) -> np.ndarray:

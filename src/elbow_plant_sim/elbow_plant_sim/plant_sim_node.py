@@ -90,8 +90,8 @@ class PlantSimNode(DriverNode):
 
     def after_sample(self, sec: int, nanosec: int) -> None:
         if self._truth_due is not None and self._truth_due.due(sec, nanosec):
-            theta, phi = self.arm.plant.pose  # the pose the sample was read at
-            self._truth_pub.publish(self._truth_encoder.encode(sec, nanosec, float(theta), float(phi)))
+            theta, phi = self.arm.plant.exact_pose()  # the pose the sample was read at
+            self._truth_pub.publish(self._truth_encoder.encode(sec, nanosec, theta, phi))
 
 
 def main(argv=None):

@@ -14,7 +14,7 @@ import yaml
 
 from elbow_common.params import defaults
 from elbow_common.hazards import MAX_ROD_SPEED_M_S
-from elbow_fk.kinematics import Geometry, forward_kinematics, inverse_kinematics
+from elbow_fk.kinematics import Geometry, forward_kinematics, inverse_kinematics, newton_step
 from elbow_plant_sim.hydraulics import MODEL_PARAMS, HydraulicPlant, PlantParams
 
 MID = (0.0, math.radians(45.0))
@@ -401,6 +401,23 @@ def test_pose_is_the_exact_forward_kinematics(params, geom):
     state = plant.state
     assert state.time_s == plant.time and state.pressures.shape == (2, 2)
     assert np.array_equal(state.lengths, plant.lengths)
+
+
+def test_exact_pose_is_a_converged_newton_solution_in_plain_floats(params, geom):
+    """The simulator's 100 Hz true pose: two Python floats, a fixed point of numpy's
+    ``newton_step`` (the next step moves it by less than 1e-14 rad), the exact FK of the
+    lengths; ``pose`` is the same pair as an array."""
+    plant = HydraulicPlant(params, geom)
+    plant.reset(MID)
+    for i in range(400):
+        plant.step((math.sin(i / 20), math.cos(i / 35)), DT)
+        theta, phi = plant.exact_pose()
+        assert type(theta) is float and type(phi) is float
+        assert plant.pose.tolist() == [theta, phi]
+        step = newton_step(geom, plant.lengths, np.array((theta, phi))) - (theta, phi)
+        assert np.all(np.abs(step) < 1e-14)
+    np.testing.assert_allclose(plant.exact_pose(), forward_kinematics(geom, plant.lengths),
+                               rtol=0, atol=1e-12)
 
 
 def test_measurements_are_deterministic_noisy_and_quantised(params, geom):
