@@ -113,13 +113,14 @@ class DriverNode(ElbowNode):
         try:
             msg = decode(data)
         except MalformedMessage as exc:
-            reason, detail = self.guard.on_malformed(), str(exc)
+            msg, reason, detail = None, self.guard.on_malformed(), str(exc)
         else:
             reason = self.guard.on_command(source, msg.sec, msg.nanosec, msg.first, msg.second,
                                            sequence)
-            detail = f'f1={msg.first!r} f2={msg.second!r} stamp {msg.sec}.{msg.nanosec:09d}'
         self._apply()
         if reason:
+            if msg is not None:  # formatted only when refused: two float reprs, 1 kHz otherwise
+                detail = f'f1={msg.first!r} f2={msg.second!r} stamp {msg.sec}.{msg.nanosec:09d}'
             self.get_logger().warning(f'refused duty_cycles ({reason}): {detail}',
                                       throttle_duration_sec=1.0)
         self.diagnostics.end_of_cycle()  # the command closes the cycle: idle until the next tick
