@@ -29,13 +29,19 @@ Per graph configuration, measured over the window [warm-up end, warm-up end + du
                      one core; loop CPU per cycle = the loop's processes together (not the visualizer) / sensor cycles
   vs ping-pong       latency median / (3 hops x RTT median / 2): 1.0 would be a graph that
                      costs no more than three bare DDS hops
+  host floor         just before the graph starts, ``--host-floor-duration`` s of a process
+                     that only wakes on the sensor grid (``elbow_tools.host_floor``; with the
+                     config's scheduling under @rt): the rate and late ticks the host alone
+                     allows in that minute
+  steal              CPU time the hypervisor stole from each CPU over the window (/proc/stat)
 
 The machine is noisy (shared): the load average and the machine's total CPU use are
 recorded per configuration; compare configurations within one invocation, by ratio.
 
     python -m elbow_tools.benchmarks [--duration 20] [--json out.json] [--repeats 1]
         [--configs container:events/best_effort,processes:events/best_effort@rt,...]
-        [--pingpong-duration 10] [--offline-duration 5] [--no-callbacks] [--rate 1000]
+        [--pingpong-duration 10] [--host-floor-duration 10] [--offline-duration 5]
+        [--no-callbacks] [--rate 1000]
 """
 
 from __future__ import annotations
@@ -56,6 +62,7 @@ from datetime import datetime
 from elbow_bringup.graph import DEFAULT_DEPLOYMENT, DEPLOYMENTS
 from elbow_common.node_main import process_params
 from elbow_common.qos import qos_params
+from elbow_tools.host_floor import steal_percent, steal_seconds
 
 # the choices of the nodes' own parameters 'executor' and 'qos_reliability'
 EXECUTORS = next(p.choices for p in process_params() if p.name == 'executor')
@@ -127,6 +134,43 @@ def _realtime_pingpong_parameters(role: str) -> list[str]:
     return [arg for key in ('realtime_priority', 'cpu_affinity', 'cpu_dma_latency_us')
             for arg in ('-p', f"{key}:={params[key]!r}" if isinstance(params[key], str)
                         else f'{key}:={params[key]}')]
+
+
+def sensor_rate_hz(args) -> float:
+    """The loop's sensor rate: ``--rate``, else the driver's declared sensor_rate_hz."""
+    if args.rate:
+        return float(args.rate)
+    from elbow_common.params import defaults
+    from elbow_driver.driver_node import driver_params
+    return float(defaults(driver_params())['sensor_rate_hz'])
+
+
+def host_floor_command(args, deployment: str, variant: str, specs) -> list[str]:
+    """The host floor's command line: on the sensor rate; under @rt with the real-time
+    file's scheduling of the process that holds the plant (whose tick it stands for)."""
+    argv = [sys.executable, '-m', 'elbow_tools.host_floor', '--duration',
+            str(args.host_floor_duration), '--rate', str(sensor_rate_hz(args))]
+    if is_realtime(variant):
+        from elbow_bringup.graph import process_of, realtime_file
+        from elbow_common.parameter_files import load_ros_parameters
+        params = load_ros_parameters(realtime_file(deployment), process_of(specs, 'plant_sim_node'))
+        argv += ['--realtime-priority', str(params['realtime_priority']), '--cpu-affinity',
+                 str(params['cpu_affinity']), '--cpu-dma-latency-us', str(params['cpu_dma_latency_us'])]
+    return argv
+
+
+def run_host_floor(args, deployment: str, variant: str, specs, log) -> dict:
+    """The host floor (``elbow_tools.host_floor``) in a fresh interpreter."""
+    from elbow_tools.host_floor import RESULT_PREFIX
+    proc = subprocess.run(host_floor_command(args, deployment, variant, specs), capture_output=True,
+                          text=True, timeout=60 + 2 * args.host_floor_duration, env=variant_env(args, variant))
+    for line in proc.stdout.splitlines():
+        if line.startswith(RESULT_PREFIX):
+            out = json.loads(line[len(RESULT_PREFIX):])
+            log(f"  host floor: {out['rate_hz']:.1f} Hz, {100 * out['late_tick_fraction']:.3f} % late ticks "
+                f"({out['late_tick_mean_periods']:.1f} periods on average)")
+            return out
+    raise RuntimeError(f'host floor failed (status {proc.returncode}): {proc.stderr[-2000:]}')
 
 
 def realtime_refused() -> str | None:
@@ -261,6 +305,8 @@ def run_graph_config(obs: LoopWatch, deployment: str, executor: str, reliability
     graph = LaunchedGraph(echo=False, env=variant_env(args, variant))
     result: dict = {'config': config_name(deployment, executor, reliability, variant),
                     'deployment': deployment, 'processes': [spec.name for spec in specs]}
+    if args.host_floor_duration > 0:  # the host in the minute of this graph, nothing running
+        result['host_floor'] = run_host_floor(args, deployment, variant, specs, log)
     try:
         graph.start(specs)
         obs.wait_for(lambda: all(obs.node.count_publishers(t) >= 1 and obs.node.count_subscribers(t) >= 1
@@ -273,6 +319,7 @@ def run_graph_config(obs: LoopWatch, deployment: str, executor: str, reliability
         cpu0 = {name: proc_cpu_seconds(pid) for name, pid in pids.items()}
         own0 = proc_cpu_seconds(os.getpid())
         busy0, total0 = machine_cpu()
+        steal0 = steal_seconds()
         load0 = load_average()
         t0 = time.time()
         plant_before = obs.diagnostics_of('plant_sim_node')
@@ -286,6 +333,7 @@ def run_graph_config(obs: LoopWatch, deployment: str, executor: str, reliability
         cpu1 = {name: proc_cpu_seconds(pid) for name, pid in pids.items()}
         own1 = proc_cpu_seconds(os.getpid())
         busy1, total1 = machine_cpu()
+        steal1 = steal_seconds()
         load1 = load_average()
         wall = t1 - t0
         # one more diagnostics period so the window's last report has arrived
@@ -299,7 +347,8 @@ def run_graph_config(obs: LoopWatch, deployment: str, executor: str, reliability
     result.update(duration_s=wall, exit_codes=codes,
                   load_average=[load0, load1],
                   machine_cpu_percent=100.0 * (busy1 - busy0) / (total1 - total0) * (os.cpu_count() or 1),
-                  bench_process_cpu_percent=100.0 * (own1 - own0) / wall)
+                  bench_process_cpu_percent=100.0 * (own1 - own0) / wall,
+                  steal_percent=steal_percent(steal0, steal1, wall))
     if len(in_window) >= 2:
         first, last = in_window[0], in_window[-1]
         t_first = next(t for t, v in plant if v is first)
@@ -349,7 +398,7 @@ def run_pingpong(executor: str, reliability: str, args, log, variant: str = '') 
     def argv(role):
         return [sys.executable, '-m', 'elbow_tools.pingpong', '--ros-args', '-r',
                 f'__node:=elbow_bench_{role}', '-p', f'role:={role}', '-p', f'executor:={executor}',
-                '-p', f'qos_reliability:={reliability}', '-p', f'rate_hz:={float(args.rate or 1000.0)}',
+                '-p', f'qos_reliability:={reliability}', '-p', f'rate_hz:={sensor_rate_hz(args)}',
                 '-p', f'duration_s:={float(args.pingpong_duration)}'] + [
                     arg for item in args.set if item.startswith('*.')
                     for arg in ('-p', item[2:].replace('=', ':=', 1))] + (  # e.g. realtime_priority
@@ -556,8 +605,8 @@ def _f(value, fmt='{:.3f}'):
     return 'n/a' if value is None or (isinstance(value, float) and math.isnan(value)) else fmt.format(value)
 
 
-def _cpu_cells(cpu: dict) -> str:
-    return ', '.join(f"{name} {_f(value, '{:.0f}')}" for name, value in cpu.items())
+def _cpu_cells(cpu: dict, fmt: str = '{:.0f}') -> str:
+    return ', '.join(f"{name} {_f(value, fmt)}" for name, value in cpu.items())
 
 
 def table(report: dict) -> str:
@@ -565,11 +614,12 @@ def table(report: dict) -> str:
     rows = ['| deployment:executor/QoS[@variant] | sensor rate [Hz] | late/missed cycles [%] | '
             'plant late ticks [%] | latency median / p99 [ms] | fk processing median / p99 [us] '
             '(of which before publish) | CPU per process [% of a core] | loop CPU per cycle [us] (visualizer apart) | '
-            'ping-pong RTT median / p99 [ms] | latency / (3 x RTT/2) | load (1 min) |',
-            '|' + '---|' * 11]
+            'ping-pong RTT median / p99 [ms] | latency / (3 x RTT/2) | host floor just before: rate [Hz], '
+            'late ticks [%] | steal [% of each CPU] | load (1 min) |',
+            '|' + '---|' * 13]
     for config, r in report['graph'].items():
         lat, fkp, cpu = r.get('latency', {}), r.get('fk_processing', {}), r.get('cpu_percent', {})
-        fkc = r.get('fk_compute', {})
+        fkc, floor = r.get('fk_compute', {}), r.get('host_floor', {})
         pp = report.get('pingpong', {}).get(config.split(':', 1)[1], {})
         rows.append(
             f"| {config} | {_f(r.get('sensor_rate_hz'), '{:.1f}')} "
@@ -584,6 +634,9 @@ def table(report: dict) -> str:
             f"| {_f(r.get('cpu_us_per_cycle_loop_total'), '{:.0f}')} "
             f"| {_f(pp.get('rtt_median_ms'))} / {_f(pp.get('rtt_p99_ms'))} "
             f"| {_f(r.get('latency_vs_pingpong'), '{:.2f}')} "
+            f"| {_f(floor.get('rate_hz'), '{:.1f}')}, "
+            f"{_f(100 * floor['late_tick_fraction'] if 'late_tick_fraction' in floor else None, '{:.3f}')} "
+            f"| {_cpu_cells(r.get('steal_percent', {}), '{:.2f}')} "
             f"| {_f(r['load_average'][0], '{:.1f}')} |")
     lines = ['\n'.join(rows)]
     off = report.get('offline')
@@ -618,6 +671,8 @@ def parse_args(argv=None):
     ap.add_argument('--repeats', type=int, default=1, help='interleaved rounds over the configs (median)')
     ap.add_argument('--pingpong-duration', type=float, default=10.0, metavar='S',
                     help='seconds of ping-pong per configuration (0 = skip)')
+    ap.add_argument('--host-floor-duration', type=float, default=10.0, metavar='S',
+                    help='seconds of the host floor before each graph configuration (0 = skip)')
     ap.add_argument('--offline-duration', type=float, default=5.0, metavar='S',
                     help='simulated seconds of the offline loop (0 = skip)')
     ap.add_argument('--callback-cycles', type=int, default=5000,

@@ -81,6 +81,39 @@ def test_table_rows_carry_the_loop_counts_and_the_cpu_of_every_process():
     assert math.isclose(float(row.split('|')[-2]), 0.5)
 
 
+def test_table_rows_carry_the_host_floor_before_them_and_the_steal_in_their_window():
+    report = {'graph': {'single_process:events/best_effort': {
+        'sensor_rate_hz': 996.0, 'load_average': [0.5, 0.6],
+        'host_floor': {'rate_hz': 997.25, 'late_tick_fraction': 0.0011},
+        'steal_percent': {'cpu0': 0.3, 'cpu1': 0.0}}, 'processes:events/best_effort': {
+        'sensor_rate_hz': 990.0, 'load_average': [0.5, 0.6]}}}
+    with_floor, without = bm.table(report).splitlines()[2:4]
+    assert '| 997.2, 0.110 | cpu0 0.30, cpu1 0.00 | 0.5 |' in with_floor
+    assert '| n/a, n/a |  | 0.5 |' in without  # --host-floor-duration 0, an older report
+
+
+@pytest.mark.parametrize('deployment, plant_process, priority, cpus', [
+    ('single_process', 'elbow_container', '60', '1'), ('processes', 'plant_sim_node', None, None)])
+def test_the_host_floor_runs_on_the_sensor_rate_with_the_plants_real_time_scheduling(
+        deployment, plant_process, priority, cpus):
+    from elbow_bringup.graph import elbow_graph, process_of, realtime_file
+    from elbow_common.parameter_files import load_ros_parameters
+    specs = elbow_graph(realtime=True, deployment=deployment)
+    assert process_of(specs, 'plant_sim_node') == plant_process
+    expected = load_ros_parameters(realtime_file(deployment), plant_process)
+    if priority is not None:  # the shipped single_process file, as docs/performance.md quotes it
+        assert (str(expected['realtime_priority']), expected['cpu_affinity']) == (priority, cpus)
+    args = bm.parse_args(['--host-floor-duration', '7', '--rate', '500'])
+    rt = bm.host_floor_command(args, deployment, 'rt', specs)
+    assert rt[rt.index('--duration') + 1] == '7.0' and rt[rt.index('--rate') + 1] == '500.0'
+    assert rt[rt.index('--realtime-priority') + 1] == str(expected['realtime_priority'])
+    assert rt[rt.index('--cpu-affinity') + 1] == str(expected['cpu_affinity'])
+    assert rt[rt.index('--cpu-dma-latency-us') + 1] == str(expected['cpu_dma_latency_us'])
+    plain = bm.host_floor_command(bm.parse_args([]), deployment, '', specs)
+    assert '--realtime-priority' not in plain
+    assert float(plain[plain.index('--rate') + 1]) == bm.sensor_rate_hz(bm.parse_args([])) == 1000.0
+
+
 def test_configs_name_their_deployment():
     args = bm.parse_args(['--configs', 'events/best_effort,single_process:events/reliable@rt'])
     assert args.config_list == [('single_process', 'events', 'best_effort', ''),
