@@ -121,3 +121,13 @@ def test_configs_name_their_deployment():
     assert bm.config_name(*args.config_list[1]) == 'single_process:events/reliable@rt'
     with pytest.raises(SystemExit):
         bm.parse_args(['--configs', 'cloud:events/best_effort'])
+
+
+def test_the_benchmark_reads_the_host_floor_from_a_process_of_its_own():
+    from elbow_bringup.graph import elbow_graph
+    args = bm.parse_args(['--host-floor-duration', '0.1'])
+    lines = []
+    floor = bm.run_host_floor(args, 'single_process', '', elbow_graph(), lines.append)
+    assert floor['period_s'] == pytest.approx(1e-3) and floor['scheduling'] == {}
+    assert floor['ticks'] >= 1 and floor['ticks'] + floor['skipped_periods'] >= 100
+    assert lines and lines[0].startswith('  host floor: ')
