@@ -714,6 +714,14 @@ def parse_args(argv=None):
             ap.error(f'--configs: variant {variant!r} has no --variant {variant}:KEY=VALUE')
         configs.append((deployment, executor, reliability, variant))
     args.config_list = configs
+    if args.json:  # before the minutes of running, not after them (as main_job's --out)
+        folder = os.path.dirname(os.path.abspath(args.json))
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as exc:
+            ap.error(f'--json: cannot make the folder {folder}: {exc.strerror}')
+        if os.path.isdir(args.json) or not os.access(folder, os.W_OK):
+            ap.error(f'--json: {args.json} is not a file this user can write')
     return args
 
 
@@ -786,19 +794,21 @@ def main(argv=None) -> int:
     report['failures'] = failures
     report['load_at_end'] = load_average()
     report['finished'] = datetime.now().isoformat(timespec='seconds')
-    text = table(report)
-    print(text)
-    print(f"\nload average {report['load_at_start']:.2f} at start, {report['load_at_end']:.2f} at end "
-          f"({os.cpu_count()} CPUs); {report['machine'].get('Model name', '')}; python "
-          f"{report['machine']['python']}")
-    if args.json:
-        with open(args.json, 'w') as f:
-            json.dump(report, f, indent=2, default=str)
-        print(args.json)
-    for failure in failures:
-        print(f'FAILED {failure}', file=sys.stderr)
-    sys.stdout.flush()
-    obs.close()
+    try:
+        text = table(report)
+        print(text)
+        print(f"\nload average {report['load_at_start']:.2f} at start, {report['load_at_end']:.2f} at end "
+              f"({os.cpu_count()} CPUs); {report['machine'].get('Model name', '')}; python "
+              f"{report['machine']['python']}")
+        if args.json:
+            with open(args.json, 'w') as f:
+                json.dump(report, f, indent=2, default=str)
+            print(args.json)
+        for failure in failures:
+            print(f'FAILED {failure}', file=sys.stderr)
+        sys.stdout.flush()
+    finally:  # an observer left open at exit aborts the interpreter (its DDS threads)
+        obs.close()
     return 1 if failures else 0
 
 

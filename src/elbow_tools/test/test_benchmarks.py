@@ -123,6 +123,17 @@ def test_configs_name_their_deployment():
         bm.parse_args(['--configs', 'cloud:events/best_effort'])
 
 
+def test_the_json_path_is_checked_before_the_run_not_after_it(tmp_path, capsys):
+    target = tmp_path / 'runs' / 'bench.json'
+    assert bm.parse_args(['--json', str(target)]).json == str(target)
+    assert target.parent.is_dir() and not target.exists()  # the folder made, nothing written
+    for unwritable in (tmp_path, tmp_path / 'runs' / 'bench.json' / 'x'):
+        target.write_text('')  # a file where the second wants a folder
+        with pytest.raises(SystemExit):
+            bm.parse_args(['--json', str(unwritable)])
+        assert '--json:' in capsys.readouterr().err
+
+
 def test_the_benchmark_reads_the_host_floor_from_a_process_of_its_own():
     from elbow_bringup.graph import elbow_graph
     args = bm.parse_args(['--host-floor-duration', '0.1'])
