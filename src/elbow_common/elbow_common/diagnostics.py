@@ -48,6 +48,9 @@ class Diagnostics:
     # REPORT_SPACING_S old: at most one report every few cycles.
     REPORT_SPACING_S = 0.003
     _last_cycle_report = -math.inf  # per process: monotonic time of the last one sent
+    # In a process whose main loop keeps a cycle (a driver's sensor tick), the node's
+    # ``idle_work`` takes the report instead: its slow checks and its message each in the
+    # idle half of a cycle of their own (elbow_common.pacing.TimerSchedule.defer).
 
     def __init__(self, node: Node, period_s: float, hardware_id: str = 'elbow',
                  monotonic: Callable[[], float] = time.monotonic):
@@ -67,17 +70,31 @@ class Diagnostics:
                 last_parameter_refusal=lambda: params.last_refused)
         self.on_report: list[Callable[[], None]] = []
         self._due = False
+        self._deferred = False  # a report handed to idle_work and not sent yet
         self._cycle_seen = -math.inf  # monotonic time of the last end_of_cycle()
         node.create_timer(period_s, self.on_period)
 
     def on_period(self):
-        """The report timer's callback: report now if no loop runs (or the last one never
-        found a cycle's end), else at the end of the node's next cycle."""
+        """The report timer's callback: hand the report to the loop's idle time where the
+        process has one (``idle_work``); else report now if no loop runs (or the last one
+        never found a cycle's end), else at the end of the node's next cycle."""
+        idle_work = getattr(self._node, 'idle_work', None)  # an ElbowNode's, in a main loop
+        if idle_work is not None:
+            if not self._deferred:  # one report waiting at a time, whatever the loop's delays
+                self._deferred = True
+                for refresh in self.on_report:  # may change the level: set() reports at once
+                    idle_work(refresh)
+                idle_work(self._send_deferred)
+            return
         if self._due or self._monotonic() - self._cycle_seen >= self.LOOP_IDLE_S:
             self._due = False
             self._periodic_report()
         else:
             self._due = True
+
+    def _send_deferred(self):
+        self._deferred = False
+        self.publish()
 
     def _periodic_report(self):
         for refresh in self.on_report:  # may change the level: set() then reports at once

@@ -137,6 +137,10 @@ class ElbowNode(Node):
     def __init__(self, name: str, params: list[Param], *, standalone: bool = True, **node_options):
         from elbow_common.ros_parameters import declare_parameters
         self.node_timers: list[NodeTimer] = []  # what the main loop may take over
+        #: where the node hands long work that may wait (its reports): the process's main
+        #: loop sets it when the loop has a cycle (``TimerSchedule.defer``); None: no cycle
+        #: to keep clear, the node runs the work itself
+        self.idle_work: Callable[[Callable[[], None]], None] | None = None
         super().__init__(name, **node_options)
         self.params = declare_parameters(self, params + (process_params() if standalone else []))
         self.clock = NodeClock(self)
@@ -159,10 +163,14 @@ class ElbowNode(Node):
                     'timer_pacing:=ros_timer')
         return SetParametersResult(successful=True)
 
-    def create_timer(self, timer_period_sec, callback, *args, **kwargs) -> 'NodeTimer':
+    def create_timer(self, timer_period_sec, callback, *args, cycle: bool = False,
+                     **kwargs) -> 'NodeTimer':
         """A periodic callback: an rclpy timer (any executor runs it) that the process's main
-        loop takes over where ``timer_pacing`` says so (``NodeTimer``)."""
+        loop takes over where ``timer_pacing`` says so (``NodeTimer``). ``cycle``: this is
+        the loop's cycle (a driver's sensor tick), whose idle time the loop keeps for work
+        deferred to it (``idle_work``)."""
         timer = NodeTimer(self, timer_period_sec, callback, *args, **kwargs)
+        timer.is_cycle = cycle
         self.node_timers.append(timer)
         return timer
 
@@ -182,11 +190,17 @@ class NodeTimer:
         self._pacer: CyclePacer | None = None
         # a timer on a clock of its own (or with other options) stays rclpy's
         self.can_take_over = not args and not kwargs
+        self.is_cycle = False  # the loop's cycle (ElbowNode.create_timer)
 
     @property
     def paced_by_main_loop(self) -> bool:
         """True once ``take_over`` gave the callback to the main loop's monotonic clock."""
         return self._pacer is not None
+
+    @property
+    def pacer(self) -> CyclePacer | None:
+        """The main loop's pacer of this timer (None while it is rclpy's)."""
+        return self._pacer
 
     @property
     def timer_period_ns(self) -> int:
@@ -254,6 +268,13 @@ def run_composed(node_factories: Sequence[Callable[..., ElbowNode]], argv=None) 
     on one executor, still talking over DDS topics. The container's own node
     (``elbow_container``) holds the process parameters (executor, scheduling)."""
     return _run(list(node_factories), argv, composed=True)
+
+
+def loop_cycle(nodes) -> CyclePacer | None:
+    """The pacer of the loop's cycle among ``nodes``' timers the main loop took over (a
+    driver's sensor tick), or None."""
+    return next((timer.pacer for node in nodes for timer in node.node_timers
+                 if timer.is_cycle and timer.paced_by_main_loop), None)
 
 
 def take_over_timers(nodes, pacing: str) -> list[CyclePacer]:
@@ -340,7 +361,10 @@ def _run(factories, argv, composed: bool) -> int:
         gc.freeze()
         never = Future()
         context.on_shutdown(never.cancel)
-        schedule = TimerSchedule(pacers)
+        schedule = TimerSchedule(pacers, loop_cycle(nodes))
+        if schedule.cycle is not None:  # reports out of the chain and out of the next tick
+            for node in nodes:
+                node.idle_work = schedule.defer
         monotonic = time.monotonic  # the pacers' clock
         while not stop and not never.cancelled():
             timeout = min(IDLE_SLICE_S, max(0.0, schedule.next_wake() - monotonic()))

@@ -57,6 +57,36 @@ def test_reports_due_together_in_one_process_go_out_in_different_cycles():
         assert sent[-1] == (0, t[0])
 
 
+def test_in_a_loop_with_a_cycle_the_report_goes_to_its_idle_time_in_steps():
+    """Where the main loop keeps a cycle, the node's ``idle_work`` takes the report: its
+    slow checks and its message as separate jobs (each in a cycle's idle half), and one
+    report waiting at a time however long the loop takes to run them."""
+    with InProcess() as ros:
+        node = ros.probe('diag_deferred')
+        jobs = []
+        node.idle_work = jobs.append
+        diagnostics = Diagnostics(node, 10.0)
+        checks = []
+        diagnostics.on_report.append(lambda: checks.append('graph'))
+        diagnostics.values['figure'] = lambda: len(checks)
+        got = []
+        ros.probe('diag_deferred_reader').create_subscription(
+            DiagnosticArray, '/diagnostics', lambda m: got.extend(m.status), 10)
+        ros.spin_until(lambda: node.count_subscribers('/diagnostics') >= 1, 'discovery')
+        diagnostics.end_of_cycle()   # a loop is running: no report at its end either
+        diagnostics.on_period()
+        diagnostics.on_period()      # due again before the loop found the time
+        diagnostics.end_of_cycle()
+        assert len(jobs) == 2 and checks == []  # nothing ran in the callbacks
+        jobs.pop(0)()
+        assert checks == ['graph']
+        jobs.pop(0)()
+        ros.spin_until(lambda: got, 'the report')
+        assert {kv.key: kv.value for kv in got[0].values}['figure'] == '1'
+        diagnostics.on_period()      # the next one may queue now
+        assert len(jobs) == 2
+
+
 @pytest.mark.parametrize('values', [[], [('latency_median_ms', '0.25'), ('ünï', ''), ('k' * 3, 'v' * 5)],
                                     [(f'key_{i}', str(i) * (i % 7)) for i in range(40)]])
 @pytest.mark.parametrize('name, message', [('fk_node', 'receiving valid piston lengths'),

@@ -146,6 +146,23 @@ def test_a_node_on_sim_time_keeps_rclpy_timers_and_a_taken_timer_follows_its_per
             node.destroy_node()
 
 
+def test_the_loop_cycle_is_the_timer_marked_so_once_the_main_loop_paces_it():
+    from elbow_common.node_main import ElbowNode, loop_cycle, take_over_timers
+    from elbow_common.testing import InProcess
+
+    with InProcess() as ros:
+        driver = ElbowNode('cycle_timed', [], standalone=False, context=ros.context)
+        other = ElbowNode('slow_timed', [], standalone=False, context=ros.context)
+        other.create_timer(0.0005, lambda: None)  # faster, but not the loop's clock
+        tick = driver.create_timer(0.001, lambda: None, cycle=True)
+        nodes = [other, driver]
+        assert loop_cycle(nodes) is None  # rclpy's timers still: nothing to keep clear
+        assert take_over_timers(nodes, 'main_loop') and loop_cycle(nodes) is tick.pacer
+        assert loop_cycle([other]) is None and other.idle_work is None
+        for node in nodes:
+            node.destroy_node()
+
+
 def test_use_sim_time_cannot_be_switched_on_under_a_timer_the_main_loop_paces():
     """The main loop paces on the monotonic clock: switched to /clock at run time, the stamps
     would follow it and the ticks would not. Refused, with the way that works; a node whose

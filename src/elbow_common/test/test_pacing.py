@@ -94,3 +94,87 @@ def test_no_pacer_no_wake_up():
     schedule = TimerSchedule([])
     assert schedule.next_wake() == float('inf')
     assert schedule.run_due(100.0) == 0
+
+
+def cycle_schedule(clock, *slower):
+    from elbow_common.pacing import TimerSchedule
+    unit = 1 / 1024  # exact in binary: deadlines that coincide compare equal
+    ticks = []
+    tick = CyclePacer(unit, lambda: ticks.append(clock.t), clock)
+    return TimerSchedule([tick, *slower], cycle=tick), tick, unit, ticks
+
+
+def test_deferred_work_runs_in_the_idle_half_of_a_cycle_one_job_per_cycle():
+    clock = Clock()
+    schedule, tick, unit, ticks = cycle_schedule(clock)
+    done = []
+    for name in ('refresh', 'report'):
+        schedule.defer(lambda name=name: done.append((name, clock.t)))
+    assert done == [] and schedule.deferred == 2  # nothing at once: there is a cycle to keep
+    wakes = []
+    while len(ticks) < 3:
+        clock.t = schedule.next_wake()
+        wakes.append((clock.t - 100.0) / unit)
+        schedule.run_due(clock.t)
+    # the first idle half is the one before the first tick; then one job per cycle, half a
+    # cycle after each tick; with no job left, the loop wakes for the ticks only
+    assert wakes == [0.5, 1, 1.5, 2, 3]
+    assert done == [('refresh', 100.0 + 0.5 * unit), ('report', 100.0 + 1.5 * unit)]
+    assert schedule.deferred == 0
+
+
+def test_a_late_wake_loses_the_idle_half_and_never_spins_on_a_past_deadline():
+    clock = Clock()
+    schedule, tick, unit, ticks = cycle_schedule(clock)
+    done = []
+    schedule.defer(lambda: done.append(clock.t))
+    clock.t = 100.0 + 0.9 * unit  # woke too late in this idle half: too little room
+    assert schedule.run_due(clock.t) == 0 and done == []
+    assert schedule.next_wake() == pytest.approx(100.0 + unit)  # the tick, not the lost half
+    clock.t = schedule.next_wake()
+    assert schedule.run_due(clock.t) == 1 and len(ticks) == 1
+    assert schedule.next_wake() == pytest.approx(100.0 + 1.5 * unit)  # the next idle half
+    clock.t = schedule.next_wake()
+    assert schedule.run_due(clock.t) == 1 and done == [pytest.approx(100.0 + 1.5 * unit)]
+
+
+def test_an_overloaded_loop_still_runs_deferred_work_after_a_bound_of_cycles():
+    clock = Clock()
+    schedule, tick, unit, ticks = cycle_schedule(clock)
+    done = []
+    schedule.defer(lambda: done.append(len(ticks)))
+    while not done and len(ticks) < 100:
+        clock.t = schedule.next_wake()
+        if clock.t != tick.next_due:  # every idle half found too late: the chain ran into it
+            clock.t = tick.next_due - 0.1 * unit
+        schedule.run_due(clock.t)
+    assert done == [schedule.MAX_SLOTS_LOST - 1]  # the 20th idle half, not never
+
+
+def test_deferred_work_waits_behind_the_slower_pacers_of_the_same_idle_half():
+    clock = Clock()
+    log = []
+    slow = CyclePacer(2 / 1024, lambda: log.append(('slow', clock.t)), clock)
+    schedule, tick, unit, ticks = cycle_schedule(clock, slow)  # slow moved to 2.5 units
+    while len(ticks) < 2:
+        clock.t = schedule.next_wake()
+        schedule.run_due(clock.t)
+    assert clock.t == 100.0 + 2 * unit and log == []
+    schedule.defer(lambda: log.append(('job', clock.t)))
+    clock.t = schedule.next_wake()
+    assert clock.t == 100.0 + 2.5 * unit
+    assert schedule.run_due(clock.t) == 2
+    assert [name for name, _ in log] == ['slow', 'job']  # the timer first, on its time
+
+
+def test_without_a_cycle_deferred_work_runs_at_once():
+    from elbow_common.pacing import TimerSchedule
+    clock = Clock()
+    slow = CyclePacer(0.5, lambda: None, clock)
+    schedule = TimerSchedule([slow])
+    done = []
+    schedule.defer(lambda: done.append(clock.t))
+    assert done == [100.0] and schedule.deferred == 0
+    assert schedule.next_wake() == pytest.approx(100.5)
+    with pytest.raises(ValueError, match='one of the pacers'):
+        TimerSchedule([slow], cycle=CyclePacer(0.001, lambda: None, clock))

@@ -77,7 +77,7 @@ class DriverNode(ElbowNode):
         self.create_service(Trigger, '~/emergency_stop', self._on_estop)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.params.on_change(lambda *_: self.guard.set_limits(self.params))
-        self.create_timer(period, self._tick)
+        self.create_timer(period, self._tick, cycle=True)  # the loop's clock: nodes' reports wait for its idle time
         self.diagnostics = Diagnostics(self, p['diagnostics_period_s'])
         guard = self.guard
         self.diagnostics.rejected = guard.rejected  # the guard counts, diagnostics reports
