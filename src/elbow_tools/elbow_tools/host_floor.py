@@ -27,6 +27,10 @@ from elbow_common.pacing import CyclePacer
 from elbow_driver.command_guard import LATE_TICK_PERIODS
 
 RESULT_PREFIX = 'host floor result: '
+#: ticks on the grid before the counted window [s], as the benchmark lets a graph run before
+#: it counts: under SCHED_FIFO with a CPU wake-up latency of 0 the first sleep took 55 ms
+#: (measured), which counted as 53 periods lost made the real-time floor read 995 Hz
+WARMUP_S = 0.2
 # late ticks are binned by how late they came, in periods (the last bin: that many or more)
 LATENESS_BINS = (1, 2, 3, 4, 5, 8)
 
@@ -53,9 +57,12 @@ def steal_percent(before: dict[str, float], after: dict[str, float], wall_s: flo
 
 def run_floor(duration_s: float, period_s: float,
               monotonic: Callable[[], float] = time.monotonic,
-              sleep: Callable[[float], None] = time.sleep) -> dict:
+              sleep: Callable[[float], None] = time.sleep, warmup_s: float = 0.0) -> dict:
     """Tick on a ``period_s`` grid for ``duration_s``, doing nothing; the figures the plant's
-    own counters would give (rate, late ticks, skipped periods) with no loop behind them."""
+    own counters would give (rate, late ticks, skipped periods) with no loop behind them.
+    The grid's first ``warmup_s`` are ticked and not counted."""
+    if warmup_s > 0.0:
+        run_floor(warmup_s, period_s, monotonic, sleep)
     ticks = late = 0
     lateness_periods: list[float] = []  # interval / period of each late tick
     last = None
@@ -100,7 +107,7 @@ def measure(duration_s: float, period_s: float, scheduling: dict | None = None) 
         held.apply()
     try:
         before, t0 = steal_seconds(), time.monotonic()
-        result = run_floor(duration_s, period_s)
+        result = run_floor(duration_s, period_s, warmup_s=WARMUP_S)
         result['steal_percent'] = steal_percent(before, steal_seconds(), time.monotonic() - t0)
     finally:
         if held is not None:

@@ -36,6 +36,19 @@ def test_a_host_that_wakes_on_time_gives_the_full_rate_and_no_late_tick():
     assert sum(result['late_ticks_by_periods'].values()) == 0
 
 
+def test_a_slow_first_wake_up_falls_in_the_warm_up_not_in_the_counted_window():
+    # the first sleep after a change of scheduling took 55 ms on this VM (SCHED_FIFO)
+    cold = StallingClock({0: 0.055})
+    slow_start = host_floor.run_floor(1.0, PERIOD, cold.monotonic, cold.sleep)
+    # counted, the start alone reads as 55 periods lost, and as no late tick (none before it)
+    assert slow_start['skipped_periods'] == 55 and slow_start['late_ticks'] == 0
+    clock = StallingClock({0: 0.055})
+    warmed = host_floor.run_floor(1.0, PERIOD, clock.monotonic, clock.sleep,
+                                  warmup_s=host_floor.WARMUP_S)
+    assert warmed['skipped_periods'] == 0 and warmed['ticks'] == 1000
+    assert warmed['rate_hz'] == pytest.approx(1000.0)
+
+
 def test_a_stall_of_four_and_a_half_periods_skips_four_and_makes_one_late_tick():
     # the 101st sleep ends 3.5 periods late: its tick comes 4.5 periods after the previous
     # one, which the plant's rule calls late, and the pacer skips the 3 whole periods missed
