@@ -4,17 +4,29 @@ them. The job records the graph's state at display rates (controller_state at 10
 the duty cycles and piston lengths of its cycles)."""
 
 import json
+import math
 
 import numpy as np
 import pytest
 
 from elbow_eval.checks import check_duty, check_stroke, check_tracking
+from elbow_integration_tests.harness import stamp_s, unseen_stretches
 
 PROCESSES = {'processes': {'reference_node', 'fk_node', 'controller_node', 'plant_sim_node',
                            'elbow_visualizer'},
              'container': {'elbow_container', 'plant_sim_node', 'elbow_visualizer'},
              'single_process': {'elbow_container', 'elbow_visualizer'}}
-MIN_STATES = 500  # the 10 s profile at 100 Hz is 1,000; a loaded host records the most of them
+PROFILE_S = 10.0  # the trapezoids' profile, inside the 12 s the job records
+
+
+def unseen(headers, stretch_s: float = 0.5) -> list[float]:
+    """The stretches of the profile in which the recording holds none of these samples: what a
+    check over them did not see. Coverage, not a count: how many a loaded host records is its
+    rate, and the checks need the whole profile, not a number of samples."""
+    stamps = [stamp_s(h) for h in headers]
+    if not stamps:
+        return [math.nan]
+    return unseen_stretches(stamps, min(stamps), min(stamps) + PROFILE_S, round(PROFILE_S / stretch_s))
 
 
 @pytest.fixture(scope='module', params=list(PROCESSES))
@@ -40,15 +52,15 @@ def test_tracks_the_trapezoids(job):
 
 def test_duty_cycles_stay_in_range(job):
     _, records = job
+    assert not unseen(m.header for _, m in records['/controller_state'])
     duties = np.array([tuple(m.duty) for _, m in records['/controller_state']])
-    assert len(duties) > MIN_STATES
     assert check_duty(duties) == []
 
 
 def test_pistons_stay_inside_their_stroke(job):
     _, records = job
+    assert not unseen(m.header for _, m in records['/controller_state'])
     lengths = np.array([tuple(m.measured_length) for _, m in records['/controller_state']])
-    assert len(lengths) > MIN_STATES
     assert check_stroke(lengths) == []
 
 
@@ -61,11 +73,11 @@ def test_the_recording_shows_the_arm(job):
     joints = [m for _, m in records['/joint_states']]
     paired = [(j, states[(j.header.stamp.sec, j.header.stamp.nanosec)]) for j in joints
               if (j.header.stamp.sec, j.header.stamp.nanosec) in states]
-    assert len(paired) > MIN_STATES
+    assert not unseen(j.header for j, _ in paired)
     for j, state in paired:
         assert (j.position[0], j.position[1]) == (state.measured_theta, state.measured_phi)
     markers = [m for _, m in records['/elbow_markers']]
-    assert len(markers) > 100  # 30 Hz over the profile
+    assert not unseen((array.markers[0].header for array in markers), stretch_s=1.0)  # 30 Hz
     assert {mk.header.frame_id for array in markers for mk in array.markers} == {'elbow_base'}
 
 

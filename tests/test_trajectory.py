@@ -65,9 +65,13 @@ def test_refused_trajectories_never_move_the_arm_and_are_counted(arm, watch):
         'every refusal counted')
     values = fh.diag_values(found[1])
     assert int(values['rejected_total']) >= len(refused), values
-    time.sleep(1.0)  # let a wrongly accepted trajectory move the arm, if one was
+    # a second of the loop after the refusals (by the samples' stamps: a loaded watcher
+    # takes them late), for a wrongly accepted trajectory to move the arm, if one was
+    watch.wait(lambda: any(fh.stamp_s(m.header) >= since + 1.0 for m in watch.states_since(since)),
+               15.0, 'controller_state of the second after the refusals')
     states = [m for m in watch.states_since(since) if m.mode == fh.RUNNING]
-    assert len(states) > 500
+    # the second after the refusals judged throughout (every 0.2 s of it seen), at any rate
+    assert not fh.unseen_stretches([fh.stamp_s(s.header) for s in states], since, since + 1.0, 5)
     for s in states:
         assert (s.reference_theta, s.reference_phi) == pytest.approx(START, abs=1e-12)
         assert math.degrees(abs(s.measured_phi - START[1])) < STILL_WITHIN_DEG
@@ -87,7 +91,9 @@ def test_a_trajectory_from_another_process_is_tracked_and_held(arm, watch):
     end = fh.stamp_s(reached.header)
     moving = [m for m in watch.states_since(since) if m.mode == fh.RUNNING
               and fh.stamp_s(m.header) <= end and (m.reference_theta, m.reference_phi) != START]
-    assert len(moving) > 1000  # 2 s of cycles (controller_state for every cycle here)
+    # the 2 s move judged throughout (every 0.2 s of it seen), not a count of samples: how
+    # many arrive is the loop's rate and the observer's, on a loaded machine 954 in 2 s
+    assert not fh.unseen_stretches([fh.stamp_s(m.header) for m in moving], end - 2.0, end, 10)
     assert max(error_deg(m) for m in moving) < TRACKING_MAX_DEG
     # then held at the goal: settled within HELD_WITHIN_DEG
     watch.wait(lambda: (lambda late: len(late) > 400 and all(
