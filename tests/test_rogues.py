@@ -51,8 +51,10 @@ def test_a_second_reference_source_latches_the_controller_until_reset(launched, 
 
 
 @pytest.mark.parametrize('target', [fh.PLANT, fh.FK])
-def test_control_resumes_gently_after_a_two_second_stall(launched, watch, target):
-    r = fh.scenario_resume_after_stall(launched, watch, target)
+def test_control_resumes_gently_after_a_stall(launched, watch, target):
+    # 1.5 s: the controller's resume, not Fast DDS's rediscovery (a stall as long as the
+    # 2 s discovery lease drops the stalled participant from the graph, or not, by chance)
+    r = fh.scenario_resume_after_stall(launched, watch, target, stall_s=1.5)
     report(r)
     # the gentle return moves the tracked reference at <= resume_max_rate_rad_s (0.35 rad/s,
     # a declared limit): the reference the controller tracked never jumps (the old jump to
@@ -60,8 +62,11 @@ def test_control_resumes_gently_after_a_two_second_stall(launched, watch, target
     assert r['resume_max_reference_rate_rad_s'] <= r['resume_max_rate_rad_s'] * (1 + 1e-6), r
     # ... so the rods move at about what that rate needs: at most 19 mm/s at the worst
     # Jacobian of the workspace, twice that for the tracking transient on top (measured
-    # 19-21 mm/s; the rods' top speed is 80 mm/s)
-    assert r['resume_max_speed_m_s'] <= 0.04, r
+    # 19-21 mm/s; the rods' top speed is 80 mm/s, the old lurch 77-83 mm/s). A loop slowed
+    # by a loaded machine overshoots the same way on the sine before the stall (there up to
+    # 46 mm/s, where 31 is usual), and after the resume by as much (61 mm/s then): the rods
+    # are judged against that run's own tracking, never faster than half as much again
+    assert r['resume_max_speed_m_s'] <= max(0.04, 1.5 * r['normal_max_speed_m_s']), r
     assert not r['out_of_bounds']
 
 
